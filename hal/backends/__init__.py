@@ -1,0 +1,1 @@
+"""pickfirst hal/backends package."""

@@ -1,0 +1,330 @@
+"""HAL backends on the pybullet work-cell (`backend = "sim"`).
+
+All sim devices of one deployment share one `SimWorld`, built lazily from the
+deployment's `[sim]` section and its locations the first time a device is configured.
+These are the only HAL classes that know pybullet; they translate pybullet's errors
+into HAL errors like any real backend.
+"""
+from __future__ import annotations
+
+import functools
+from typing import Any, ClassVar
+
+import numpy as np
+from sim.pb import p
+
+from hal.errors import DeviceFault, ProtocolError
+from hal.interfaces import (
+    Arm,
+    GroundTruth,
+    ParallelGripper,
+    ProductCatalog,
+    RGBDCamera,
+    Scale,
+    SuctionCup,
+)
+from hal.registry import BackendContext, Option
+from hal.safety import SafetyEnvelope
+from hal.types import (
+    GripperReading,
+    GuardedMoveResult,
+    Intrinsics,
+    Pose,
+    ProductItem,
+    RGBDFrame,
+    ScaleReading,
+    SuctionReading,
+)
+from sim.layout import BinSpec, CellLayout, RecognitionStation
+from sim.objects import default_object_set
+from sim.product_images import render_product_images
+from sim.render import cam_to_world
+from sim.world import SimWorld
+
+WORLD_KEY = "sim.world"
+
+SIM_SECTION_OPTIONS: dict[str, Option] = {
+    "seed": Option(int, 0, "seed of the scene: objects, poses, noise"),
+    "objects": Option(int, 10, "number of objects in the source bin"),
+    "porous_fraction": Option(float, 0.1, "share of objects suction cannot seal on"),
+    "depth_noise": Option(float, 0.0, "std dev of depth noise, metres"),
+    "camera_width": Option(int, 640, "overhead camera width, pixels (height is 3/4 of it)"),
+}
+
+
+def sim_settings(context: BackendContext) -> dict[str, Any]:
+    section = dict(context.sections.get("sim", {}))
+    settings = {k: section.get(k, opt.default) for k, opt in SIM_SECTION_OPTIONS.items()}
+    settings.update({k: v for k, v in context.overrides.items() if k in SIM_SECTION_OPTIONS and v is not None})
+    return settings
+
+
+def build_world(context: BackendContext) -> SimWorld:
+    """The one simulator of a deployment, from its locations and `[sim]` section."""
+    s = sim_settings(context)
+    bins = []
+    source = None
+    for loc in context.locations.values():
+        color = (0.2, 0.25, 0.5, 1.0) if loc.kind == "source" else (0.55, 0.55, 0.6, 1.0)
+        bins.append(BinSpec(loc.name, tuple(loc.center), tuple(loc.size), loc.wall_height, color=color))
+        if loc.kind == "source":
+            source = loc.name
+    station_point = tuple(context.sections.get("recognition", {}).get("present_point", (0.6, 0.0, 0.5)))
+    layout = CellLayout(bins=tuple(bins), station=RecognitionStation(present_point=station_point))
+    objects = default_object_set(s["seed"], s["objects"], porous_fraction=s["porous_fraction"])
+    width = int(s["camera_width"])
+    return SimWorld(layout, objects, seed=s["seed"], source=source or bins[0].name,
+                    depth_noise=s["depth_noise"], camera_resolution=(width, width * 3 // 4))
+
+
+def shared_world(context: BackendContext) -> SimWorld:
+    return context.shared(WORLD_KEY, functools.partial(build_world, context), close=SimWorld.close)
+
+
+class _SimDevice:
+    """Mixin: holds the context and resolves the shared world at configure time."""
+
+    OPTIONS: ClassVar[dict[str, Option]] = {}
+    SECTIONS: ClassVar[dict[str, dict[str, Option]]] = {"sim": SIM_SECTION_OPTIONS}
+    world: SimWorld
+
+    def _bind(self, context: BackendContext) -> None:
+        self._context = context
+
+    def _on_configure(self) -> None:
+        try:
+            self.world = shared_world(self._context)
+        except p.error as exc:  # pybullet's own error type
+            raise DeviceFault(self.name, "configure", f"pybullet: {exc}") from exc  # type: ignore[attr-defined]
+
+
+class SimArm(_SimDevice, Arm):
+    """The floating end-effector as an arm: straight-line TCP moves at the commanded speed."""
+
+    OPTIONS = {
+        "home": Option(list, None, "home TCP position [x, y, z], metres (default: the layout's)"),
+        "speed": Option((int, float), None, "default TCP speed, m/s (default: the safety limit)"),
+    }
+
+    def __init__(self, name: str, safety: SafetyEnvelope, context: BackendContext,
+                 home: list | None = None, speed: float | None = None) -> None:
+        Arm.__init__(self, name, safety, speed)
+        self._bind(context)
+        self._home = home
+
+    @classmethod
+    def from_config(cls, name: str, options: dict[str, Any], context: BackendContext) -> "SimArm":
+        return cls(name, context.safety, context, options.get("home"), options.get("speed"))
+
+    def _pose(self) -> Pose:
+        e = self.world.effector
+        return Pose.from_arrays(e.position, e.orientation)
+
+    def _joints(self) -> tuple[float, ...]:
+        e = self.world.effector  # a floating tool: its "joints" are its 7 pose coordinates
+        return tuple(float(v) for v in (*e.position, *e.orientation))
+
+    def _move_to(self, target: Pose, speed: float) -> Pose:
+        out = self.world.effector.move(target.position, target.orientation, speed, False, self.world.obstacles())
+        return Pose.from_arrays(out.position, out.orientation)
+
+    def _guarded_move(self, target: Pose, speed: float) -> GuardedMoveResult:
+        out = self.world.effector.move(target.position, target.orientation, speed, True, self.world.obstacles())
+        return GuardedMoveResult(out.hit, Pose.from_arrays(out.position, out.orientation), out.travelled)
+
+    def _home_pose(self) -> Pose:
+        home = self._home if self._home is not None else self.world.layout.home
+        return Pose.from_arrays(home, (1.0, 0.0, 0.0, 0.0))  # tool axis pointing down
+
+
+class SimSuctionCup(_SimDevice, SuctionCup):
+    """Vacuum on the effector's cup; seals only as `sim.suction_model` allows."""
+
+    def __init__(self, name: str, context: BackendContext) -> None:
+        SuctionCup.__init__(self, name)
+        self._bind(context)
+
+    @classmethod
+    def from_config(cls, name: str, options: dict[str, Any], context: BackendContext) -> "SimSuctionCup":
+        return cls(name, context)
+
+    def _reading(self) -> SuctionReading:
+        e = self.world.effector
+        held = e.held is not None
+        vacuum = e.last_seal.vacuum_kpa if e.suction_on else 0.0
+        return SuctionReading(vacuum, held, e.suction_on, self.world.time)
+
+    def _set(self, on: bool) -> SuctionReading:
+        if on:
+            self.world.effector.activate_suction(self.world.masses(), self.world.porous())
+        else:
+            self.world.effector.release()
+            self.world.step(60)  # the object settles where it was let go
+        return self._reading()
+
+    def _release(self) -> SuctionReading:
+        return self._set(False)
+
+    def _on_deactivate(self) -> None:
+        self.world.effector.release()
+
+
+class SimGripper(_SimDevice, ParallelGripper):
+    """Minimal for now: reports finger width; the effector has no jaws yet."""
+
+    OPTIONS = {"max_width": Option((int, float), 0.085, "full opening, metres")}
+
+    def __init__(self, name: str, context: BackendContext, max_width: float = 0.085) -> None:
+        ParallelGripper.__init__(self, name)
+        self._bind(context)
+        self.max_width = float(max_width)
+        self._width = self.max_width
+
+    @classmethod
+    def from_config(cls, name: str, options: dict[str, Any], context: BackendContext) -> "SimGripper":
+        return cls(name, context, options.get("max_width", 0.085))
+
+    def _open(self, width: float | None) -> GripperReading:
+        self._width = self.max_width if width is None else float(np.clip(width, 0.0, self.max_width))
+        return self._reading()
+
+    def _close_jaws(self, force: float | None) -> GripperReading:
+        self._width = 0.0
+        return self._reading()
+
+    def _reading(self) -> GripperReading:
+        return GripperReading(self._width, False, self.world.time)
+
+
+class SimScale(_SimDevice, Scale):
+    """A scale under a bin: the masses resting in it, with Gaussian noise and a tare."""
+
+    OPTIONS = {
+        "location": Option(str, doc="the location (bin) this scale is under"),
+        "noise_grams": Option((int, float), 0.5, "std dev of reading noise, grams"),
+    }
+
+    def __init__(self, name: str, context: BackendContext, location: str, noise_grams: float = 0.5) -> None:
+        Scale.__init__(self, name)
+        self._bind(context)
+        self.location = location
+        self.noise_grams = float(noise_grams)
+        self._offset = 0.0
+        self._rng = np.random.default_rng(0)  # reseeded from the scene's seed at configure
+
+    @classmethod
+    def from_config(cls, name: str, options: dict[str, Any], context: BackendContext) -> "SimScale":
+        return cls(name, context, options["location"], options.get("noise_grams", 0.5))
+
+    def _on_configure(self) -> None:
+        super()._on_configure()
+        seed = int(sim_settings(self._context)["seed"])
+        self._rng = np.random.default_rng([seed, sum(map(ord, self.name))])
+        try:
+            self.world.layout.bin(self.location)
+        except KeyError as exc:
+            raise DeviceFault(self.name, "configure", str(exc)) from exc
+
+    def _gross(self) -> tuple[float, bool]:
+        kg, still = self.world.bin_mass(self.location)
+        return kg * 1000.0 + float(self._rng.normal(0.0, self.noise_grams)), still
+
+    def _reading(self) -> ScaleReading:
+        grams, still = self._gross()
+        return ScaleReading(grams - self._offset, still, self.world.time)
+
+    def _tare(self) -> None:
+        self._offset = self._gross()[0]
+
+    def _zero(self) -> None:
+        self._offset = self._gross()[0]
+
+
+class SimCamera(_SimDevice, RGBDCamera):
+    """One of the world's cameras (`camera = "tote-0"`, ...), rendered on capture."""
+
+    OPTIONS = {"camera": Option(str, doc="the simulated camera's name, e.g. 'tote-0' or 'recognition-0'")}
+
+    def __init__(self, name: str, context: BackendContext, camera: str) -> None:
+        RGBDCamera.__init__(self, name)
+        self._bind(context)
+        self.camera_name = camera
+
+    @classmethod
+    def from_config(cls, name: str, options: dict[str, Any], context: BackendContext) -> "SimCamera":
+        return cls(name, context, options["camera"])
+
+    @property
+    def serial(self) -> str:
+        return f"sim-{self.camera_name}"
+
+    def _on_configure(self) -> None:
+        super()._on_configure()
+        if self.camera_name not in self.world.cameras:
+            raise DeviceFault(self.name, "configure",
+                              f"no simulated camera {self.camera_name!r}; there are {sorted(self.world.cameras)}")
+        self._spec = self.world.cameras[self.camera_name]
+        self._pose_matrix = cam_to_world(self._spec)
+
+    def _capture(self) -> RGBDFrame:
+        try:
+            color, depth = self.world.render(self.camera_name)
+        except p.error as exc:  # type: ignore[attr-defined]
+            raise ProtocolError(self.name, "capture", f"pybullet render failed: {exc}") from exc
+        return RGBDFrame(color, depth, self._intrinsics(), self._pose_matrix.copy(), self.world.time, self.serial)
+
+    def _intrinsics(self) -> Intrinsics:
+        s = self._spec
+        return Intrinsics(s.width, s.height, s.fx, s.fy, s.cx, s.cy)
+
+    def _pose(self) -> np.ndarray:
+        return self._pose_matrix.copy()
+
+
+class SimCatalog(_SimDevice, ProductCatalog):
+    """Product images rendered for every object of the scene, with their masses."""
+
+    OPTIONS = {"image_size": Option(int, 160, "product image side, pixels")}
+
+    def __init__(self, name: str, context: BackendContext, image_size: int = 160) -> None:
+        ProductCatalog.__init__(self, name)
+        self._bind(context)
+        self.image_size = int(image_size)
+        self._cache: list[ProductItem] | None = None
+
+    @classmethod
+    def from_config(cls, name: str, options: dict[str, Any], context: BackendContext) -> "SimCatalog":
+        return cls(name, context, options.get("image_size", 160))
+
+    def _items(self) -> list[ProductItem]:
+        if self._cache is None:
+            self._cache = [
+                ProductItem(o.spec.name, o.spec.mass, render_product_images(o.spec, self.image_size), o.spec.known)
+                for o in self.world.objects.values()
+            ]
+        return list(self._cache)
+
+
+class SimGroundTruth(_SimDevice, GroundTruth):
+    """The simulator's own view, for scoring a run."""
+
+    def __init__(self, name: str, context: BackendContext) -> None:
+        GroundTruth.__init__(self, name)
+        self._bind(context)
+
+    @classmethod
+    def from_config(cls, name: str, options: dict[str, Any], context: BackendContext) -> "SimGroundTruth":
+        return cls(name, context)
+
+    def _held_object(self) -> str | None:
+        return self.world.held_object()
+
+    def _last_picked(self) -> str | None:
+        body = self.world.effector.last_held
+        return None if body is None else self.world.name_of(body)
+
+    def _contents(self, location: str) -> list[str]:
+        return self.world.contents(location)
+
+    def _sim_time(self) -> float:
+        return self.world.time

@@ -1,0 +1,42 @@
+"""One error hierarchy for every device, whatever its wire protocol.
+
+Backends translate their libraries' errors (OSError, serial.SerialException,
+can.CanError, RealSense RuntimeError, pybullet.error) into these, so the tree and the
+recovery subtrees handle a fault by kind, not by library. Messages name the device
+and what was being done: ``"arm 'arm': move_to: target outside workspace"``.
+"""
+from __future__ import annotations
+
+
+class HalError(Exception):
+    """Base of all device errors. `device` names the device, `operation` the call."""
+
+    def __init__(self, device: str, operation: str, detail: str) -> None:
+        self.device = device
+        self.operation = operation
+        self.detail = detail
+        super().__init__(f"{device}: {operation}: {detail}")
+
+
+class DeviceTimeout(HalError):
+    """The device did not answer in time."""
+
+
+class DeviceDisconnected(HalError):
+    """The transport to the device is gone (socket closed, port vanished)."""
+
+
+class ProtocolError(HalError):
+    """The device answered with bytes that do not parse as its protocol."""
+
+
+class DeviceFault(HalError):
+    """The device reports a fault of its own, or a reading is stale."""
+
+
+class SafetyViolation(HalError):
+    """A command was refused before being sent: outside the envelope."""
+
+
+class LifecycleError(HalError):
+    """A call was made in a lifecycle state that does not allow it."""

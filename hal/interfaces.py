@@ -1,0 +1,358 @@
+"""The HAL contract: one abstract class per device role, and the device lifecycle.
+
+Lifecycle (as ros2_control's hardware components):
+
+    UNCONFIGURED --configure--> INACTIVE --activate--> ACTIVE
+         ^                         ^  \\                  |
+         |                         |   `---deactivate-----'
+         `----- recover() ---- FAULT     any --close--> CLOSED
+
+Backends implement the underscored hooks (`_on_configure`, `_move_to`, ...); the public
+methods here check the state, enforce the safety envelope and turn a backend's
+HalError into the FAULT state, so every backend behaves the same to its callers.
+"""
+from __future__ import annotations
+
+import enum
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+
+from hal.errors import DeviceDisconnected, DeviceFault, DeviceTimeout, HalError, LifecycleError
+from hal.safety import SafetyEnvelope
+from hal.types import (
+    GripperReading,
+    GuardedMoveResult,
+    Intrinsics,
+    Pose,
+    ProductItem,
+    RGBDFrame,
+    ScaleReading,
+    SuctionReading,
+)
+
+T = TypeVar("T")
+
+
+class LifecycleState(enum.Enum):
+    UNCONFIGURED = "unconfigured"
+    INACTIVE = "inactive"
+    ACTIVE = "active"
+    FAULT = "fault"
+    CLOSED = "closed"
+
+
+@dataclass(frozen=True)
+class Health:
+    state: LifecycleState
+    ok: bool
+    detail: str = ""
+
+
+class Device(ABC):
+    """A named device with an explicit lifecycle. Subclasses set `role`."""
+
+    role: ClassVar[str] = "device"
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self._state = LifecycleState.UNCONFIGURED
+        self._last_error: HalError | None = None
+
+    # -- lifecycle ---------------------------------------------------------------
+    @property
+    def state(self) -> LifecycleState:
+        return self._state
+
+    def configure(self) -> None:
+        self._transition("configure", {LifecycleState.UNCONFIGURED}, self._on_configure, LifecycleState.INACTIVE)
+
+    def activate(self) -> None:
+        self._transition("activate", {LifecycleState.INACTIVE}, self._on_activate, LifecycleState.ACTIVE)
+
+    def deactivate(self) -> None:
+        self._transition("deactivate", {LifecycleState.ACTIVE}, self._on_deactivate, LifecycleState.INACTIVE)
+
+    def close(self) -> None:
+        """Release the transport. Idempotent; never raises for a device already gone."""
+        if self._state is LifecycleState.CLOSED:
+            return
+        try:
+            self._on_close()
+        finally:
+            self._state = LifecycleState.CLOSED
+
+    def recover(self) -> None:
+        """From FAULT (or any state but CLOSED): close the transport, configure and activate again."""
+        if self._state is LifecycleState.CLOSED:
+            raise LifecycleError(self.name, "recover", "device is closed")
+        try:
+            self._on_close()
+        except HalError:
+            pass
+        self._state = LifecycleState.UNCONFIGURED
+        self.configure()
+        self.activate()
+        self._last_error = None
+
+    def health(self) -> Health:
+        ok = self._state is LifecycleState.ACTIVE
+        detail = str(self._last_error) if self._last_error else ""
+        return Health(self._state, ok, detail)
+
+    # -- hooks for backends ------------------------------------------------------
+    def _on_configure(self) -> None:
+        """Open the transport and check the device answers."""
+
+    def _on_activate(self) -> None:
+        """Enable the device (motors, vacuum pump, streaming)."""
+
+    def _on_deactivate(self) -> None:
+        """Disable the device, keeping the transport open."""
+
+    def _on_close(self) -> None:
+        """Release the transport."""
+
+    # -- helpers -----------------------------------------------------------------
+    def _transition(self, operation: str, allowed: set[LifecycleState], hook: Callable[[], None],
+                    target: LifecycleState) -> None:
+        if self._state not in allowed:
+            expected = " or ".join(s.value for s in sorted(allowed, key=lambda s: s.value))
+            raise LifecycleError(self.name, operation, f"state is {self._state.value}, expected {expected}")
+        with self._faults(operation):
+            hook()
+        self._state = target
+
+    @contextmanager
+    def _faults(self, operation: str) -> Iterator[None]:
+        """Put the device in FAULT when a call fails for a device reason."""
+        try:
+            yield
+        except (DeviceFault, DeviceDisconnected, DeviceTimeout) as exc:
+            self._last_error = exc
+            self._state = LifecycleState.FAULT
+            raise
+
+    def _call(self, operation: str, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+        """Run a device operation: ACTIVE required, faults recorded."""
+        if self._state is not LifecycleState.ACTIVE:
+            raise LifecycleError(self.name, operation, f"state is {self._state.value}, expected active")
+        with self._faults(operation):
+            return fn(*args, **kwargs)
+
+
+def check_fresh(device: str, operation: str, timestamp: float, now: float, max_age: float) -> None:
+    """A stale reading is a fault, not a value."""
+    age = now - timestamp
+    if age > max_age:
+        raise DeviceFault(device, operation, f"reading is {age:.3f} s old (limit {max_age:.3f} s)")
+
+
+class Arm(Device):
+    """A position-controlled arm moving a tool centre point (TCP) in world coordinates.
+
+    Every motion is checked against the safety envelope before the backend sees it.
+    """
+
+    role = "arm"
+
+    def __init__(self, name: str, safety: SafetyEnvelope | None = None, speed: float | None = None) -> None:
+        super().__init__(name)
+        self.safety = safety or SafetyEnvelope()
+        self._speed = speed if speed is not None else self.safety.max_speed
+
+    @property
+    def speed(self) -> float:
+        return self._speed
+
+    def set_speed(self, speed: float) -> None:
+        self.safety.check_speed(self.name, "set_speed", speed)
+        self._speed = float(speed)
+
+    def pose(self) -> Pose:
+        return self._call("pose", self._pose)
+
+    def joints(self) -> tuple[float, ...]:
+        return self._call("joints", self._joints)
+
+    def move_to(self, target: Pose, speed: float | None = None) -> Pose:
+        """Move the TCP in a straight line to `target`; returns the pose reached."""
+        v = self._speed if speed is None else float(speed)
+        self.safety.check_move(self.name, "move_to", target, v)
+        return self._call("move_to", self._move_to, target, v)
+
+    def guarded_move(self, target: Pose, speed: float | None = None) -> GuardedMoveResult:
+        """Move towards `target`, stopping at the first contact."""
+        v = self._speed if speed is None else float(speed)
+        self.safety.check_move(self.name, "guarded_move", target, v)
+        return self._call("guarded_move", self._guarded_move, target, v)
+
+    def home(self) -> Pose:
+        return self.move_to(self._home_pose())
+
+    @abstractmethod
+    def _pose(self) -> Pose: ...
+
+    @abstractmethod
+    def _joints(self) -> tuple[float, ...]: ...
+
+    @abstractmethod
+    def _move_to(self, target: Pose, speed: float) -> Pose: ...
+
+    @abstractmethod
+    def _guarded_move(self, target: Pose, speed: float) -> GuardedMoveResult: ...
+
+    @abstractmethod
+    def _home_pose(self) -> Pose: ...
+
+
+class ParallelGripper(Device):
+    role = "gripper"
+
+    def open(self, width: float | None = None) -> GripperReading:
+        return self._call("open", self._open, width)
+
+    def close_jaws(self, force: float | None = None) -> GripperReading:
+        """Close until the fingers stop; `object_detected` says whether they stopped on something."""
+        return self._call("close_jaws", self._close_jaws, force)
+
+    def reading(self) -> GripperReading:
+        return self._call("reading", self._reading)
+
+    @abstractmethod
+    def _open(self, width: float | None) -> GripperReading: ...
+
+    @abstractmethod
+    def _close_jaws(self, force: float | None) -> GripperReading: ...
+
+    @abstractmethod
+    def _reading(self) -> GripperReading: ...
+
+
+class SuctionCup(Device):
+    role = "suction"
+
+    def on(self) -> SuctionReading:
+        return self._call("on", self._set, True)
+
+    def off(self) -> SuctionReading:
+        return self._call("off", self._set, False)
+
+    def release(self) -> SuctionReading:
+        """Vacuum off and blow off, so the object leaves the cup."""
+        return self._call("release", self._release)
+
+    def reading(self) -> SuctionReading:
+        return self._call("reading", self._reading)
+
+    @abstractmethod
+    def _set(self, on: bool) -> SuctionReading: ...
+
+    @abstractmethod
+    def _release(self) -> SuctionReading: ...
+
+    @abstractmethod
+    def _reading(self) -> SuctionReading: ...
+
+
+class Scale(Device):
+    role = "scale"
+
+    def reading(self) -> ScaleReading:
+        return self._call("reading", self._reading)
+
+    def tare(self) -> None:
+        self._call("tare", self._tare)
+
+    def zero(self) -> None:
+        self._call("zero", self._zero)
+
+    @abstractmethod
+    def _reading(self) -> ScaleReading: ...
+
+    @abstractmethod
+    def _tare(self) -> None: ...
+
+    @abstractmethod
+    def _zero(self) -> None: ...
+
+
+class RGBDCamera(Device):
+    role = "camera"
+
+    def capture(self) -> RGBDFrame:
+        return self._call("capture", self._capture)
+
+    def intrinsics(self) -> Intrinsics:
+        return self._call("intrinsics", self._intrinsics)
+
+    def pose(self) -> np.ndarray:
+        """Camera-to-world 4x4 transform (metres)."""
+        return self._call("pose", self._pose)
+
+    @property
+    @abstractmethod
+    def serial(self) -> str: ...
+
+    @abstractmethod
+    def _capture(self) -> RGBDFrame: ...
+
+    @abstractmethod
+    def _intrinsics(self) -> Intrinsics: ...
+
+    @abstractmethod
+    def _pose(self) -> np.ndarray: ...
+
+
+class ProductCatalog(Device):
+    """Where product images and item weights come from (a folder, or the simulator's renders)."""
+
+    role = "catalog"
+
+    def items(self) -> list[ProductItem]:
+        return self._call("items", self._items)
+
+    @abstractmethod
+    def _items(self) -> list[ProductItem]: ...
+
+
+class GroundTruth(Device):
+    """What really happened, for scoring a simulated run. Real cells have none."""
+
+    role = "ground_truth"
+
+    def held_object(self) -> str | None:
+        """Name of the object attached to the tool now, if any."""
+        return self._call("held_object", self._held_object)
+
+    def last_picked(self) -> str | None:
+        """Name of the object most recently attached to the tool (held or not)."""
+        return self._call("last_picked", self._last_picked)
+
+    def contents(self, location: str) -> list[str]:
+        """Names of the objects resting in `location` now."""
+        return self._call("contents", self._contents, location)
+
+    def sim_time(self) -> float:
+        return self._call("sim_time", self._sim_time)
+
+    @abstractmethod
+    def _held_object(self) -> str | None: ...
+
+    @abstractmethod
+    def _last_picked(self) -> str | None: ...
+
+    @abstractmethod
+    def _contents(self, location: str) -> list[str]: ...
+
+    @abstractmethod
+    def _sim_time(self) -> float: ...
+
+
+ROLES: dict[str, type[Device]] = {
+    cls.role: cls for cls in (Arm, ParallelGripper, SuctionCup, Scale, RGBDCamera, ProductCatalog, GroundTruth)
+}
