@@ -1,0 +1,180 @@
+"""A floating end-effector with a suction cup, moved kinematically.
+
+The tool frame's origin is the cup's lip (the tool centre point) and its +z axis the
+approach direction, out of the cup towards the object, as industrial tool frames are.
+Motion is a straight line at a given speed, one physics step per increment, so other
+objects react and sim time advances as the real move would take. A guarded move stops
+at the first contact of the tool (or of the object it holds) with anything else.
+A held object is carried rigidly until released.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from sim.pb import p
+
+from sim.suction_model import CupSpec, SealResult, evaluate_seal
+
+CUP_LENGTH = 0.04
+ROD_LENGTH = 0.30
+ROD_RADIUS = 0.012
+CONTACT_MARGIN = 0.0005
+
+
+@dataclass(frozen=True)
+class MoveOutcome:
+    position: np.ndarray
+    orientation: np.ndarray
+    hit: bool
+    hit_body: int | None
+    travelled: float
+    steps: int
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
+    d = float(np.dot(q0, q1))
+    if d < 0.0:
+        q1, d = -q1, -d
+    if d > 0.9995:
+        q = q0 + t * (q1 - q0)
+        return q / np.linalg.norm(q)
+    theta = np.arccos(d)
+    return (np.sin((1 - t) * theta) * q0 + np.sin(t * theta) * q1) / np.sin(theta)
+
+
+class Effector:
+    def __init__(self, client: int, time_step: float, cup: CupSpec = CupSpec(),
+                 start: tuple[float, float, float] = (0.0, 0.0, 0.6)) -> None:
+        self.client = client
+        self.time_step = time_step
+        self.cup = cup
+        cup_col = p.createCollisionShape(p.GEOM_CYLINDER, radius=cup.radius, height=CUP_LENGTH,
+                                         collisionFramePosition=[0, 0, -CUP_LENGTH / 2], physicsClientId=client)
+        cup_vis = p.createVisualShape(p.GEOM_CYLINDER, radius=cup.radius, length=CUP_LENGTH,
+                                      visualFramePosition=[0, 0, -CUP_LENGTH / 2], rgbaColor=[0.15, 0.15, 0.15, 1],
+                                      physicsClientId=client)
+        self.body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=cup_col, baseVisualShapeIndex=cup_vis,
+                                      basePosition=start, baseOrientation=[1, 0, 0, 0], physicsClientId=client)
+        rod_col = p.createCollisionShape(p.GEOM_CYLINDER, radius=ROD_RADIUS, height=ROD_LENGTH,
+                                         collisionFramePosition=[0, 0, -CUP_LENGTH - ROD_LENGTH / 2],
+                                         physicsClientId=client)
+        rod_vis = p.createVisualShape(p.GEOM_CYLINDER, radius=ROD_RADIUS, length=ROD_LENGTH,
+                                      visualFramePosition=[0, 0, -CUP_LENGTH - ROD_LENGTH / 2],
+                                      rgbaColor=[0.3, 0.3, 0.32, 1], physicsClientId=client)
+        self.rod = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=rod_col, baseVisualShapeIndex=rod_vis,
+                                     basePosition=start, baseOrientation=[1, 0, 0, 0], physicsClientId=client)
+        self.position = np.asarray(start, dtype=float)
+        self.orientation = np.array([1.0, 0.0, 0.0, 0.0])
+        self.held: int | None = None
+        self.last_held: int | None = None
+        self._held_offset: tuple = ((0, 0, 0), (0, 0, 0, 1))
+        self.suction_on = False
+        self.last_seal = SealResult(False, 0.0, "off")
+        self.steps = 0
+
+    # -- geometry -------------------------------------------------------------------
+    def axis(self) -> np.ndarray:
+        """World direction of the tool's +z (the approach direction)."""
+        m = np.asarray(p.getMatrixFromQuaternion(self.orientation.tolist())).reshape(3, 3)
+        return m[:, 2]
+
+    def _place(self, position: np.ndarray, orientation: np.ndarray) -> None:
+        pos, orn = position.tolist(), orientation.tolist()
+        p.resetBasePositionAndOrientation(self.body, pos, orn, physicsClientId=self.client)
+        p.resetBasePositionAndOrientation(self.rod, pos, orn, physicsClientId=self.client)
+        if self.held is not None:
+            obj_pos, obj_orn = p.multiplyTransforms(pos, orn, *self._held_offset)
+            p.resetBasePositionAndOrientation(self.held, obj_pos, obj_orn, physicsClientId=self.client)
+            p.resetBaseVelocity(self.held, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+        self.position, self.orientation = position, orientation
+
+    def _touching(self, others: list[int]) -> int | None:
+        movers = [self.body, self.rod] + ([self.held] if self.held is not None else [])
+        for other in others:
+            if other in movers:
+                continue
+            for mover in movers:
+                if p.getClosestPoints(mover, other, CONTACT_MARGIN, physicsClientId=self.client):
+                    return other
+        return None
+
+    # -- motion ---------------------------------------------------------------------
+    def move(self, position, orientation, speed: float, guarded: bool, obstacles: list[int],
+             max_steps: int = 20000) -> MoveOutcome:
+        """Straight-line move at `speed` m/s; `guarded` stops at the first contact."""
+        start_p, start_q = self.position.copy(), self.orientation.copy()
+        goal_p = np.asarray(position, dtype=float)
+        goal_q = np.asarray(orientation, dtype=float)
+        goal_q = goal_q / np.linalg.norm(goal_q)
+        dist = float(np.linalg.norm(goal_p - start_p))
+        rot = 2 * np.arccos(min(1.0, abs(float(np.dot(start_q, goal_q)))))
+        step_len = max(speed * self.time_step, 1e-6)
+        n = int(np.ceil(max(dist / step_len, rot / (2.0 * self.time_step), 1)))
+        n = min(n, max_steps)
+        taken = 0
+        for i in range(1, n + 1):
+            t = i / n
+            pos = start_p + t * (goal_p - start_p)
+            q = _slerp(start_q, goal_q, t)
+            prev_p, prev_q = self.position, self.orientation
+            self._place(pos, q)
+            p.stepSimulation(physicsClientId=self.client)
+            self.steps += 1
+            taken = i
+            if guarded:
+                hit = self._touching(obstacles)
+                if hit is not None:
+                    # back off to the last free increment plus the margin: resting on contact
+                    self._place(prev_p, prev_q)
+                    travelled = float(np.linalg.norm(prev_p - start_p))
+                    return MoveOutcome(prev_p.copy(), prev_q.copy(), True, hit, travelled, taken)
+        return MoveOutcome(self.position.copy(), self.orientation.copy(), False, None,
+                           float(np.linalg.norm(self.position - start_p)), taken)
+
+    # -- suction --------------------------------------------------------------------
+    def body_under_cup(self, reach: float = 0.006) -> tuple[int | None, np.ndarray | None]:
+        a = self.axis()
+        start = self.position - 0.002 * a
+        hit = p.rayTest(start.tolist(), (start + (reach + 0.002) * a).tolist(), physicsClientId=self.client)[0]
+        if hit[0] < 0 or hit[0] in (self.body, self.rod):
+            return None, None
+        return hit[0], np.asarray(hit[3])
+
+    def activate_suction(self, masses: dict[int, float], porous: dict[int, bool]) -> SealResult:
+        """Switch the vacuum on; seal and attach if the surface under the cup allows it."""
+        self.suction_on = True
+        if self.held is not None:
+            return self.last_seal
+        body, point = self.body_under_cup()
+        if body is None or body not in masses:
+            self.last_seal = SealResult(False, 0.0, "no-contact")
+            return self.last_seal
+        # probe the surface as if the tool were not there, so its own shapes block no ray
+        here_p, here_q = self.position, self.orientation
+        self._place(np.array([0.0, 0.0, 50.0]), here_q)
+        try:
+            seal = evaluate_seal(self.client, body, point, self.axis(), masses[body], porous[body], self.cup)
+        finally:
+            self._place(here_p, here_q)
+        self.last_seal = seal
+        if seal.sealed:
+            inv_p, inv_q = p.invertTransform(self.position.tolist(), self.orientation.tolist())
+            obj_p, obj_q = p.getBasePositionAndOrientation(body, physicsClientId=self.client)
+            self._held_offset = p.multiplyTransforms(inv_p, inv_q, obj_p, obj_q)
+            self.held = body
+            self.last_held = body
+            for link_body in (self.body, self.rod):
+                p.setCollisionFilterPair(link_body, body, -1, -1, 0, physicsClientId=self.client)
+        return seal
+
+    def release(self) -> int | None:
+        """Vacuum off: the held object (if any) is free again and falls under physics."""
+        self.suction_on = False
+        body = self.held
+        if body is not None:
+            for link_body in (self.body, self.rod):
+                p.setCollisionFilterPair(link_body, body, -1, -1, 1, physicsClientId=self.client)
+        self.held = None
+        self.last_seal = SealResult(False, 0.0, "off")
+        return body

@@ -1,0 +1,92 @@
+"""The object set: which pybullet_data models, with what mass, colour and material.
+
+Each object has a name a person can read ("blob-017-red"), a mass in kilograms, a
+`porous` flag (suction cannot seal on it) and a `known` flag (the paper's split:
+known objects were in training, novel ones were not). A set is drawn from a seed, so
+the same seed gives the same scene.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet_data
+
+# Well-separated hues, so that a person (and a colour-based baseline) tells them apart.
+PALETTE: tuple[tuple[str, tuple[float, float, float]], ...] = (
+    ("red", (0.85, 0.12, 0.10)),
+    ("orange", (0.95, 0.55, 0.05)),
+    ("yellow", (0.92, 0.85, 0.10)),
+    ("lime", (0.55, 0.85, 0.15)),
+    ("green", (0.10, 0.60, 0.20)),
+    ("teal", (0.05, 0.65, 0.60)),
+    ("cyan", (0.20, 0.80, 0.95)),
+    ("blue", (0.10, 0.25, 0.85)),
+    ("violet", (0.50, 0.20, 0.80)),
+    ("magenta", (0.85, 0.15, 0.65)),
+    ("pink", (0.98, 0.60, 0.70)),
+    ("brown", (0.50, 0.30, 0.12)),
+    ("white", (0.92, 0.92, 0.90)),
+    ("black", (0.12, 0.12, 0.12)),
+    ("olive", (0.50, 0.50, 0.10)),
+    ("navy", (0.10, 0.10, 0.40)),
+    ("salmon", (0.95, 0.50, 0.40)),
+    ("mint", (0.60, 0.95, 0.75)),
+    ("gold", (0.80, 0.65, 0.20)),
+    ("maroon", (0.45, 0.05, 0.10)),
+)
+
+RANDOM_URDF_COUNT = 1000
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    name: str
+    urdf: str  # absolute path
+    mass: float  # kilograms
+    color: tuple[float, float, float]
+    porous: bool = False
+    known: bool = True
+    scale: float = 1.0
+
+
+def data_path(*parts: str) -> str:
+    return os.path.join(pybullet_data.getDataPath(), *parts)
+
+
+def random_urdf(index: int) -> str:
+    return data_path("random_urdfs", f"{index:03d}", f"{index:03d}.urdf")
+
+
+def default_object_set(seed: int, count: int = 10, porous_fraction: float = 0.1,
+                       mass_range: tuple[float, float] = (0.05, 0.45)) -> list[ObjectSpec]:
+    """`count` objects from pybullet_data (random_urdfs blobs and the mug), half known.
+
+    Masses are spread over `mass_range` at least 20 g apart, as a product catalog's
+    weights usually are; colours come from the palette without repeats up to its size.
+    """
+    if count < 0:
+        raise ValueError(f"object count must be >= 0, got {count}")
+    rng = np.random.default_rng(seed)
+    indices = rng.choice(RANDOM_URDF_COUNT, size=count, replace=False)
+    colors = rng.permutation(len(PALETTE))
+    lo, hi = mass_range
+    slots = np.linspace(lo, hi, max(count, 1))
+    masses = rng.permutation(slots)[:count] if count else []
+    porous_count = int(round(porous_fraction * count))
+    porous = set(rng.choice(count, size=porous_count, replace=False).tolist()) if count else set()
+    known = set(rng.choice(count, size=count // 2, replace=False).tolist()) if count else set()
+    specs = []
+    for i in range(count):
+        cname, rgb = PALETTE[int(colors[i % len(PALETTE)])]
+        if i >= len(PALETTE):
+            cname = f"{cname}{i // len(PALETTE) + 1}"
+        use_mug = i == 0 and count > 3
+        urdf = data_path("objects", "mug.urdf") if use_mug else random_urdf(int(indices[i]))
+        base = "mug" if use_mug else f"blob{int(indices[i]):03d}"
+        specs.append(ObjectSpec(
+            name=f"{base}-{cname}", urdf=urdf, mass=round(float(masses[i]), 3), color=rgb,
+            porous=i in porous, known=i in known,
+        ))
+    return specs

@@ -1,0 +1,168 @@
+"""The deterministic pybullet work-cell.
+
+Built from a seed: the same layout, object set and seed give the same scene, step for
+step (DIRECT mode, fixed time step, deterministic overlapping pairs). Bounds are in
+step counts, never wall-clock time. To start over, build a new world from the seed
+rather than restoring state.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from sim.pb import p
+
+from sim.effector import Effector
+from sim.layout import BinSpec, CameraSpec, CellLayout, overhead_cameras
+from sim.objects import ObjectSpec
+from sim.render import render
+
+log = logging.getLogger(__name__)
+
+TIME_STEP = 1.0 / 240.0
+
+
+@dataclass
+class SimObject:
+    spec: ObjectSpec
+    body: int
+
+
+class SimWorld:
+    def __init__(self, layout: CellLayout, objects: list[ObjectSpec], seed: int = 0,
+                 source: str = "tote", depth_noise: float = 0.0, settle_steps: int = 480,
+                 camera_resolution: tuple[int, int] = (640, 480)) -> None:
+        self.layout = layout
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.client = p.connect(p.DIRECT)
+        p.resetSimulation(physicsClientId=self.client)
+        p.setGravity(0, 0, -9.81, physicsClientId=self.client)
+        p.setTimeStep(TIME_STEP, physicsClientId=self.client)
+        p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=self.client)
+        self.steps = 0
+        self.static_bodies: list[int] = []
+        self._build_floor()
+        for spec in layout.bins:
+            self._build_bin(spec)
+        self.cameras: dict[str, CameraSpec] = {}
+        w, h = camera_resolution
+        for spec in layout.bins:
+            for cam in overhead_cameras(spec, width=w, height_px=h):
+                self.cameras[cam.name] = CameraSpec(**{**cam.__dict__, "depth_noise": depth_noise})
+        for cam in layout.station.cameras():
+            self.cameras[cam.name] = cam
+        self.effector = Effector(self.client, TIME_STEP, start=layout.home)
+        self.objects: dict[str, SimObject] = {}
+        self._spawn(objects, layout.bin(source), settle_steps)
+
+    # -- construction ---------------------------------------------------------------
+    def _build_floor(self) -> None:
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[2, 2, 0.01], physicsClientId=self.client)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[2, 2, 0.01], rgbaColor=[0.8, 0.78, 0.72, 1],
+                                  physicsClientId=self.client)
+        body = p.createMultiBody(0, col, vis, basePosition=[0, 0, -0.03], physicsClientId=self.client)
+        self.static_bodies.append(body)
+
+    def _build_bin(self, spec: BinSpec) -> None:
+        cx, cy, cz = spec.center
+        sx, sy = spec.size
+        t, hgt = spec.wall_thickness, spec.wall_height
+        boxes = [  # (half extents, centre offset): floor, four walls
+            ((sx / 2 + t, sy / 2 + t, t / 2), (0, 0, -t / 2)),
+            ((t / 2, sy / 2 + t, hgt / 2), (-(sx / 2 + t / 2), 0, hgt / 2)),
+            ((t / 2, sy / 2 + t, hgt / 2), (sx / 2 + t / 2, 0, hgt / 2)),
+            ((sx / 2, t / 2, hgt / 2), (0, -(sy / 2 + t / 2), hgt / 2)),
+            ((sx / 2, t / 2, hgt / 2), (0, sy / 2 + t / 2, hgt / 2)),
+        ]
+        for half, off in boxes:
+            col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self.client)
+            vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=list(spec.color),
+                                      physicsClientId=self.client)
+            body = p.createMultiBody(0, col, vis, basePosition=[cx + off[0], cy + off[1], cz + off[2]],
+                                     physicsClientId=self.client)
+            self.static_bodies.append(body)
+
+    def _spawn(self, specs: list[ObjectSpec], bin_spec: BinSpec, settle_steps: int) -> None:
+        cx, cy, cz = bin_spec.center
+        sx, sy = bin_spec.size
+        margin = 0.07
+        for i, spec in enumerate(specs):
+            x = cx + self.rng.uniform(-sx / 2 + margin, sx / 2 - margin)
+            y = cy + self.rng.uniform(-sy / 2 + margin, sy / 2 - margin)
+            z = cz + 0.08 + 0.06 * i
+            orn = p.getQuaternionFromEuler(self.rng.uniform(0, 2 * np.pi, 3).tolist())
+            body = p.loadURDF(spec.urdf, [x, y, z], orn, globalScaling=spec.scale, physicsClientId=self.client)
+            p.changeDynamics(body, -1, mass=spec.mass, lateralFriction=0.8, physicsClientId=self.client)
+            p.changeVisualShape(body, -1, rgbaColor=[*spec.color, 1.0], physicsClientId=self.client)
+            self.objects[spec.name] = SimObject(spec, body)
+            self.step(60)
+        self.step(settle_steps)
+
+    def set_pose(self, name: str, position, orientation=(0.0, 0.0, 0.0, 1.0), settle_steps: int = 120) -> None:
+        """Teleport an object (scripted scenes, tests) and let it settle."""
+        body = self.body_of(name)
+        p.resetBasePositionAndOrientation(body, list(position), list(orientation), physicsClientId=self.client)
+        p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+        self.step(settle_steps)
+
+    # -- time -----------------------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            p.stepSimulation(physicsClientId=self.client)
+        self.steps += n
+
+    @property
+    def time(self) -> float:
+        """Simulated seconds since the world was built (effector moves included)."""
+        return (self.steps + self.effector.steps) * TIME_STEP
+
+    # -- queries --------------------------------------------------------------------
+    def body_of(self, name: str) -> int:
+        return self.objects[name].body
+
+    def name_of(self, body: int) -> str | None:
+        for name, obj in self.objects.items():
+            if obj.body == body:
+                return name
+        return None
+
+    def masses(self) -> dict[int, float]:
+        return {o.body: o.spec.mass for o in self.objects.values()}
+
+    def porous(self) -> dict[int, bool]:
+        return {o.body: o.spec.porous for o in self.objects.values()}
+
+    def obstacles(self) -> list[int]:
+        return self.static_bodies + [o.body for o in self.objects.values()]
+
+    def position(self, name: str) -> np.ndarray:
+        return np.asarray(p.getBasePositionAndOrientation(self.body_of(name), physicsClientId=self.client)[0])
+
+    def contents(self, bin_name: str) -> list[str]:
+        """Objects resting in a bin now (the held object is in no bin)."""
+        spec = self.layout.bin(bin_name)
+        held = self.effector.held
+        return sorted(n for n, o in self.objects.items() if o.body != held and spec.contains(self.position(n)))
+
+    def held_object(self) -> str | None:
+        return None if self.effector.held is None else self.name_of(self.effector.held)
+
+    def bin_mass(self, bin_name: str) -> tuple[float, bool]:
+        """Total mass (kg) resting in a bin, and whether everything in it is still."""
+        total, still = 0.0, True
+        for name in self.contents(bin_name):
+            obj = self.objects[name]
+            total += obj.spec.mass
+            lin, _ = p.getBaseVelocity(obj.body, physicsClientId=self.client)
+            still = still and float(np.linalg.norm(lin)) < 0.01
+        return total, still
+
+    def render(self, camera: str) -> tuple[np.ndarray, np.ndarray]:
+        return render(self.client, self.cameras[camera], self.rng)
+
+    def close(self) -> None:
+        if self.client is not None and p.isConnected(self.client):
+            p.disconnect(self.client)
+        self.client = None  # type: ignore[assignment]
