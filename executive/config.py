@@ -1,0 +1,351 @@
+"""Deployment files: TOML, validated completely before anything is started.
+
+A deployment names the cell's devices (each with a role, a registered backend and that
+backend's options), its locations (the source tote and the storage bins, with their
+cameras and scales), the recognition station, the safety envelope and run settings.
+Every problem is reported as one `ConfigError` naming the file, the key and what was
+expected, e.g.
+
+    deployments/lab.toml: devices.arm.backend: unknown backend 'abb2' for role 'arm' (expected one of: sim)
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hal import registry
+from hal.interfaces import ROLES
+from hal.registry import REQUIRED, LocationInfo, Option
+from hal.safety import SafetyEnvelope, WorkspaceBox
+
+DEFAULT_DEPLOYMENT = Path(__file__).resolve().parents[1] / "deployments" / "sim.toml"
+
+TOP_LEVEL = {"deployment", "run", "safety", "locations", "recognition", "devices", "planner", "perception"}
+
+
+class ConfigError(Exception):
+    """A deployment file is unusable; the message is one line for a person."""
+
+    def __init__(self, file: str | Path, key: str, expected: str) -> None:
+        self.file, self.key, self.expected = str(file), key, expected
+        super().__init__(f"{file}: {key}: {expected}" if key else f"{file}: {expected}")
+
+
+@dataclass(frozen=True)
+class DeviceConfig:
+    name: str
+    role: str
+    backend: str
+    options: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    clock: str = "wall"  # "wall" or "sim"
+    budget_s: float = 600.0
+    max_attempts: int = 60
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    suppression_radius: float = 0.02  # metres: no retry this close to a failed attempt
+    alternatives: int = 3
+    alternative_spacing: float = 0.03  # metres between the alternatives handed to the tree
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    heightmap_resolution: float = 0.002
+    max_proposals: int = 20
+    empty_cells: int = 150  # fewer foreground heightmap cells than this: the source is empty
+
+
+@dataclass
+class Deployment:
+    path: Path
+    name: str
+    description: str
+    run: RunConfig
+    safety: SafetyEnvelope
+    locations: dict[str, LocationInfo]
+    present_point: tuple[float, float, float]
+    recognition_cameras: tuple[str, ...]
+    devices: dict[str, DeviceConfig]
+    planner: PlannerConfig
+    perception: PerceptionConfig
+    sections: dict[str, dict[str, Any]] = field(default_factory=dict)  # backend-owned sections, e.g. [sim]
+    raw: dict[str, Any] = field(default_factory=dict)
+
+
+# -- small validators ----------------------------------------------------------------
+_TYPE_NAMES = {int: "an integer", float: "a number", str: "a string", bool: "true or false", list: "an array",
+               dict: "a table"}
+
+
+def _type_ok(value: Any, kind: type | tuple[type, ...]) -> bool:
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    if isinstance(value, bool) and bool not in kinds:
+        return False
+    if float in kinds and isinstance(value, int) and not isinstance(value, bool):
+        return True
+    return isinstance(value, kinds)
+
+
+def _describe(kind: type | tuple[type, ...]) -> str:
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    if set(kinds) == {int, float}:
+        return "a number"
+    return " or ".join(_TYPE_NAMES.get(k, k.__name__) for k in kinds)
+
+
+class _Reader:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def fail(self, key: str, expected: str) -> ConfigError:
+        return ConfigError(self.path, key, expected)
+
+    def table(self, parent: dict, key: str, prefix: str, required: bool = True) -> dict:
+        full = f"{prefix}.{key}" if prefix else key
+        if key not in parent:
+            if required:
+                raise self.fail(full, "missing; expected a table")
+            return {}
+        value = parent[key]
+        if not isinstance(value, dict):
+            raise self.fail(full, f"expected a table, got {type(value).__name__}")
+        return value
+
+    def get(self, table: dict, key: str, prefix: str, kind: type | tuple[type, ...], default: Any = REQUIRED,
+            choices: tuple | None = None, positive: bool = False) -> Any:
+        full = f"{prefix}.{key}" if prefix else key
+        if key not in table:
+            if default is REQUIRED:
+                raise self.fail(full, f"missing; expected {_describe(kind)}")
+            return default
+        value = table[key]
+        if not _type_ok(value, kind):
+            raise self.fail(full, f"expected {_describe(kind)}, got {value!r}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise self.fail(full, f"expected a finite number, got {value!r}")
+        if choices is not None and value not in choices:
+            raise self.fail(full, f"expected one of {', '.join(map(repr, choices))}, got {value!r}")
+        if positive and not value > 0:
+            raise self.fail(full, f"expected a positive number, got {value!r}")
+        return float(value) if kind == float else value
+
+    def vector(self, table: dict, key: str, prefix: str, n: int, default: Any = REQUIRED,
+               positive: bool = False) -> tuple[float, ...]:
+        full = f"{prefix}.{key}" if prefix else key
+        value = self.get(table, key, prefix, list, default)
+        if value is default and default is not REQUIRED:
+            return default
+        if len(value) != n or not all(_type_ok(v, float) for v in value) or not all(math.isfinite(v) for v in value):
+            raise self.fail(full, f"expected an array of {n} numbers, got {value!r}")
+        if positive and not all(v > 0 for v in value):
+            raise self.fail(full, f"expected {n} positive numbers, got {value!r}")
+        return tuple(float(v) for v in value)
+
+    def names(self, table: dict, key: str, prefix: str, default: Any = REQUIRED) -> list[str]:
+        full = f"{prefix}.{key}" if prefix else key
+        value = self.get(table, key, prefix, list, default)
+        if not all(isinstance(v, str) for v in value):
+            raise self.fail(full, f"expected an array of device names (strings), got {value!r}")
+        return list(value)
+
+    def no_extra(self, table: dict, allowed: set[str], prefix: str) -> None:
+        for key in table:
+            if key not in allowed:
+                full = f"{prefix}.{key}" if prefix else key
+                raise self.fail(full, f"unknown key; expected one of {', '.join(sorted(allowed))}")
+
+    def options(self, table: dict, spec: dict[str, Option], prefix: str, skip: set[str] = frozenset()) -> dict:
+        out = {}
+        for key in table:
+            if key in skip:
+                continue
+            if key not in spec:
+                allowed = ", ".join(sorted(spec)) or "none"
+                raise self.fail(f"{prefix}.{key}", f"unknown option; this backend takes: {allowed}")
+        for key, opt in spec.items():
+            value = self.get(table, key, prefix, opt.kind, opt.default)
+            if value is not None:
+                out[key] = value
+        return out
+
+
+# -- the loader ----------------------------------------------------------------------
+def load_deployment(path: str | Path) -> Deployment:
+    """Read and validate a deployment file. Raises ConfigError; starts nothing."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(path, "", f"cannot read the file ({exc.strerror or exc})") from exc
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(path, "", f"not valid TOML ({exc})") from exc
+    return parse_deployment(raw, path)
+
+
+def parse_deployment(raw: dict[str, Any], path: Path) -> Deployment:
+    r = _Reader(path)
+    devices = _devices(r, raw)
+    backend_sections = _backend_sections(devices)
+    r.no_extra(raw, TOP_LEVEL | set(backend_sections), "")
+
+    meta = r.table(raw, "deployment", "")
+    r.no_extra(meta, {"name", "description"}, "deployment")
+    name = r.get(meta, "name", "deployment", str)
+    description = r.get(meta, "description", "deployment", str, "")
+
+    run_t = r.table(raw, "run", "", required=False)
+    r.no_extra(run_t, {"clock", "budget_s", "max_attempts"}, "run")
+    run = RunConfig(
+        clock=r.get(run_t, "clock", "run", str, "wall", choices=("wall", "sim")),
+        budget_s=r.get(run_t, "budget_s", "run", float, 600.0, positive=True),
+        max_attempts=r.get(run_t, "max_attempts", "run", int, 60, positive=True),
+    )
+
+    safety = _safety(r, raw)
+    locations = _locations(r, raw, devices)
+
+    rec = r.table(raw, "recognition", "")
+    r.no_extra(rec, {"present_point", "cameras"}, "recognition")
+    present_point = r.vector(rec, "present_point", "recognition", 3)
+    rec_cams = r.names(rec, "cameras", "recognition")
+    if not rec_cams:
+        raise r.fail("recognition.cameras", "expected at least one camera device name")
+    for cam in rec_cams:
+        _expect_device(r, devices, cam, "camera", "recognition.cameras")
+
+    for role in ("arm", "suction", "catalog"):
+        if not any(d.role == role for d in devices.values()):
+            raise r.fail("devices", f"expected a device with role = {role!r}")
+    if run.clock == "sim" and not any(d.role == "ground_truth" for d in devices.values()):
+        raise r.fail("run.clock", "'sim' needs a device with role = 'ground_truth' (the simulator's clock)")
+
+    pl = r.table(raw, "planner", "", required=False)
+    r.no_extra(pl, {"suppression_radius", "alternatives", "alternative_spacing"}, "planner")
+    planner = PlannerConfig(
+        suppression_radius=r.get(pl, "suppression_radius", "planner", float, 0.02, positive=True),
+        alternatives=r.get(pl, "alternatives", "planner", int, 3, positive=True),
+        alternative_spacing=r.get(pl, "alternative_spacing", "planner", float, 0.03, positive=True),
+    )
+    pe = r.table(raw, "perception", "", required=False)
+    r.no_extra(pe, {"heightmap_resolution", "max_proposals", "empty_cells"}, "perception")
+    perception = PerceptionConfig(
+        heightmap_resolution=r.get(pe, "heightmap_resolution", "perception", float, 0.002, positive=True),
+        max_proposals=r.get(pe, "max_proposals", "perception", int, 20, positive=True),
+        empty_cells=r.get(pe, "empty_cells", "perception", int, 150, positive=True),
+    )
+
+    sections = {}
+    for sec, spec in backend_sections.items():
+        table = r.table(raw, sec, "", required=False)
+        sections[sec] = r.options(table, spec, sec)
+    sections["recognition"] = {"present_point": present_point}
+
+    return Deployment(path, name, description, run, safety, locations, present_point, tuple(rec_cams), devices,
+                      planner, perception, sections, raw)
+
+
+def _devices(r: _Reader, raw: dict) -> dict[str, DeviceConfig]:
+    table = r.table(raw, "devices", "")
+    if not table:
+        raise r.fail("devices", "expected at least one device table, e.g. [devices.arm]")
+    out = {}
+    for name, dev in table.items():
+        prefix = f"devices.{name}"
+        if not isinstance(dev, dict):
+            raise r.fail(prefix, f"expected a table, got {dev!r}")
+        role = r.get(dev, "role", prefix, str, choices=tuple(sorted(ROLES)))
+        backend = r.get(dev, "backend", prefix, str)
+        try:
+            cls = registry.lookup(role, backend)
+        except KeyError:
+            known = ", ".join(registry.available(role)) or "none registered"
+            raise r.fail(f"{prefix}.backend", f"unknown backend {backend!r} for role {role!r} "
+                                              f"(expected one of: {known})") from None
+        except (ImportError, TypeError, AttributeError) as exc:
+            raise r.fail(f"{prefix}.backend", f"backend {backend!r} cannot be loaded ({exc})") from exc
+        options = r.options(dev, getattr(cls, "OPTIONS", {}), prefix, skip={"role", "backend"})
+        out[name] = DeviceConfig(name, role, backend, options)
+    return out
+
+
+def _backend_sections(devices: dict[str, DeviceConfig]) -> dict[str, dict[str, Option]]:
+    """Top-level sections owned by the backends in use (the sim backend owns [sim])."""
+    sections: dict[str, dict[str, Option]] = {}
+    for dev in devices.values():
+        cls = registry.lookup(dev.role, dev.backend)
+        sections.update(getattr(cls, "SECTIONS", {}))
+    return sections
+
+
+def _expect_device(r: _Reader, devices: dict[str, DeviceConfig], name: str, role: str, key: str) -> None:
+    if name not in devices:
+        raise r.fail(key, f"names device {name!r}, which is not declared under [devices]")
+    if devices[name].role != role:
+        raise r.fail(key, f"device {name!r} has role {devices[name].role!r}, expected {role!r}")
+
+
+def _safety(r: _Reader, raw: dict) -> SafetyEnvelope:
+    s = r.table(raw, "safety", "")
+    r.no_extra(s, {"max_speed", "max_acceleration", "workspace"}, "safety")
+    boxes = []
+    ws = r.get(s, "workspace", "safety", list)
+    if not ws:
+        raise r.fail("safety.workspace", "expected at least one [[safety.workspace]] box")
+    for i, box in enumerate(ws):
+        prefix = f"safety.workspace[{i}]"
+        if not isinstance(box, dict):
+            raise r.fail(prefix, f"expected a table with name, min, max; got {box!r}")
+        r.no_extra(box, {"name", "min", "max"}, prefix)
+        lo = r.vector(box, "min", prefix, 3)
+        hi = r.vector(box, "max", prefix, 3)
+        if not all(a < b for a, b in zip(lo, hi)):
+            raise r.fail(prefix, f"expected min < max on every axis, got min={list(lo)} max={list(hi)}")
+        boxes.append(WorkspaceBox(r.get(box, "name", prefix, str, f"box{i}"), lo, hi))
+    return SafetyEnvelope(
+        workspaces=tuple(boxes),
+        max_speed=r.get(s, "max_speed", "safety", float, positive=True),
+        max_acceleration=r.get(s, "max_acceleration", "safety", float, None, positive=True),
+    )
+
+
+def _locations(r: _Reader, raw: dict, devices: dict[str, DeviceConfig]) -> dict[str, LocationInfo]:
+    table = r.table(raw, "locations", "")
+    out = {}
+    for name, loc in table.items():
+        prefix = f"locations.{name}"
+        if not isinstance(loc, dict):
+            raise r.fail(prefix, f"expected a table, got {loc!r}")
+        r.no_extra(loc, {"kind", "center", "size", "wall_height", "cameras", "scale"}, prefix)
+        cams = r.names(loc, "cameras", prefix, [])
+        for cam in cams:
+            _expect_device(r, devices, cam, "camera", f"{prefix}.cameras")
+        scale = r.get(loc, "scale", prefix, str, None)
+        if scale is not None:
+            _expect_device(r, devices, scale, "scale", f"{prefix}.scale")
+        out[name] = LocationInfo(
+            name=name,
+            kind=r.get(loc, "kind", prefix, str, choices=("source", "storage")),
+            center=r.vector(loc, "center", prefix, 3),
+            size=r.vector(loc, "size", prefix, 2, positive=True),
+            wall_height=r.get(loc, "wall_height", prefix, float, positive=True),
+            cameras=cams,
+            scale=scale,
+        )
+    sources = [n for n, l in out.items() if l.kind == "source"]
+    if len(sources) != 1:
+        raise r.fail("locations", f"expected exactly one location with kind = 'source', found {len(sources)}")
+    if not any(l.kind == "storage" for l in out.values()):
+        raise r.fail("locations", "expected at least one location with kind = 'storage'")
+    if not out[sources[0]].cameras:
+        raise r.fail(f"locations.{sources[0]}.cameras", "expected at least one camera over the source")
+    return out

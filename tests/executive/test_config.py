@@ -1,0 +1,85 @@
+"""Deployment files: a bad one is one clear line naming file, key and expectation."""
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from executive.config import DEFAULT_DEPLOYMENT, ConfigError, load_deployment
+
+SIM = DEFAULT_DEPLOYMENT.read_text()
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "cell.toml"
+    path.write_text(text)
+    return path
+
+
+def edit(old: str, new: str) -> str:
+    assert old in SIM, old
+    return SIM.replace(old, new, 1)
+
+
+def test_default_deployment_loads():
+    dep = load_deployment(DEFAULT_DEPLOYMENT)
+    assert dep.name == "sim"
+    assert dep.run.clock == "sim"
+    assert {d.role for d in dep.devices.values()} >= {"arm", "suction", "camera", "scale", "catalog"}
+    assert dep.locations["tote"].kind == "source"
+    assert dep.locations["tote"].cameras == ["tote_cam_0", "tote_cam_1"]
+    assert dep.sections["sim"]["objects"] == 10
+    assert dep.safety.max_speed == 1.0 and dep.safety.workspaces[0].name == "cell"
+
+
+@pytest.mark.parametrize("text, key, expected", [
+    (edit('[devices.arm]\nrole = "arm"\nbackend = "sim"', '[devices.arm]\nrole = "arm"\nbackend = "abb9"'),
+     "devices.arm.backend", "unknown backend 'abb9' for role 'arm' (expected one of: sim)"),
+    (edit('camera = "tote-0"\n', ''), "devices.tote_cam_0.camera", "missing; expected a string"),
+    (edit('objects = 10', 'objects = "ten"'), "sim.objects", "expected an integer, got 'ten'"),
+    (edit('max_speed = 1.0 ', 'max_speed = -1.0 '), "safety.max_speed", "expected a positive number"),
+    (edit('size = [0.6, 0.4]', 'size = [0.6]'), "locations.tote.size", "expected an array of 2 numbers"),
+    (edit('role = "arm"', 'role = "robot"'), "devices.arm.role", "expected one of"),
+    (edit('scale = "tote_scale"', 'scale = "nope"'), "locations.tote.scale",
+     "names device 'nope', which is not declared under [devices]"),
+    (edit('cameras = ["recognition_cam"]', 'cameras = ["tote_scale"]'), "recognition.cameras",
+     "device 'tote_scale' has role 'scale', expected 'camera'"),
+    (edit('[run]', '[run]\nspeeed = 3'), "run.speeed", "unknown key"),
+    (edit('camera = "tote-0"', 'camera = "tote-0"\nfps = 30'), "devices.tote_cam_0.fps",
+     "unknown option; this backend takes: camera"),
+    (edit('kind = "source"', 'kind = "storage"'), "locations", "exactly one location with kind = 'source'"),
+    (SIM + '\n[bogus]\nx = 1\n', "bogus", "unknown key"),
+])
+def test_bad_deployments_name_file_key_and_expectation(tmp_path, text, key, expected):
+    path = write(tmp_path, text)
+    with pytest.raises(ConfigError) as info:
+        load_deployment(path)
+    err = info.value
+    assert err.key == key
+    assert expected in err.expected
+    assert str(err).startswith(f"{path}: {key}: ")
+    assert "\n" not in str(err)
+
+
+def test_missing_section_and_unreadable_files(tmp_path):
+    raw = tomllib.loads(SIM)
+    del raw["safety"]
+    with pytest.raises(ConfigError, match=r"safety: missing; expected a table"):
+        load_deployment(write(tmp_path, SIM.split("[safety]")[0] + "[locations" + SIM.split("[locations", 1)[1]))
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_deployment(write(tmp_path, "[deployment\nname="))
+    with pytest.raises(ConfigError, match="cannot read the file"):
+        load_deployment(tmp_path / "absent.toml")
+
+
+def test_cli_bad_deployment_exits_2_with_one_line_and_starts_nothing(tmp_path):
+    path = write(tmp_path, edit('backend = "sim"\nspeed = 1.0', 'backend = "warp"\nspeed = 1.0'))
+    runs = tmp_path / "runs"
+    proc = subprocess.run([sys.executable, "-m", "executive.cli", "run", "--deployment", str(path),
+                           "--runs-dir", str(runs)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = [l for l in proc.stderr.splitlines() if l.strip() and "pybullet build time" not in l]
+    assert lines == [f"pickfirst: {path}: devices.arm.backend: unknown backend 'warp' for role 'arm' "
+                     f"(expected one of: sim)"]
+    assert not runs.exists()
