@@ -133,7 +133,15 @@ class Effector:
                            float(np.linalg.norm(self.position - start_p)), taken)
 
     # -- suction --------------------------------------------------------------------
-    def body_under_cup(self, reach: float = 0.006) -> tuple[int | None, np.ndarray | None]:
+    def body_under_cup(self, reach: float | None = None) -> tuple[int | None, np.ndarray | None]:
+        """The body and point under the cup's centre, within the bellows' travel.
+
+        The lip touches a tilted surface before the centre does; a bellows cup
+        compresses until it conforms, so the centre may be up to radius * tan(max
+        angle) (plus a little) away from the surface at first contact.
+        """
+        if reach is None:
+            reach = self.cup.radius * float(np.tan(self.cup.max_normal_angle)) + 0.003
         a = self.axis()
         start = self.position - 0.002 * a
         hit = p.rayTest(start.tolist(), (start + (reach + 0.002) * a).tolist(), physicsClientId=self.client)[0]

@@ -83,7 +83,7 @@ class RecognitionStation:
 class CellLayout:
     bins: tuple[BinSpec, ...]
     station: RecognitionStation = field(default_factory=RecognitionStation)
-    home: tuple[float, float, float] = (0.0, 0.0, 0.55)
+    home: tuple[float, float, float] = (0.6, 0.0, 0.55)  # beside the bins, out of their cameras' view
 
     def bin(self, name: str) -> BinSpec:
         for b in self.bins:

@@ -1,7 +1,8 @@
-"""pybullet, imported without its "pybullet build time" banner on standard output.
+"""pybullet, imported without its "pybullet build time" banner.
 
-The banner is printed by the C extension at import; a command whose standard output is
-JSON (the `pickfirst run` summary) must not carry it. Import pybullet from here.
+The C extension prints the banner on standard error at import, ahead of a run's own
+progress lines; it tells a user nothing. Import pybullet from here. An import error
+still surfaces: it is raised as an exception after the stream is restored.
 """
 from __future__ import annotations
 
@@ -11,17 +12,17 @@ import sys
 
 def _import_quietly():
     try:
-        sys.stdout.flush()
-        saved = os.dup(1)
-    except (OSError, ValueError):  # no real stdout (embedded, captured): import as is
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no real stderr (embedded, captured): import as is
         import pybullet
         return pybullet
     try:
         with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
+            os.dup2(devnull.fileno(), 2)
             import pybullet
     finally:
-        os.dup2(saved, 1)
+        os.dup2(saved, 2)
         os.close(saved)
     return pybullet
 

@@ -19,7 +19,7 @@ GRAVITY = 9.81
 
 @dataclass(frozen=True)
 class CupSpec:
-    radius: float = 0.015  # lip radius, metres
+    radius: float = 0.012  # lip radius, metres (a 24 mm bellows cup)
     max_vacuum_kpa: float = 60.0
     max_normal_angle: float = np.deg2rad(30.0)  # bellows compliance
     max_lip_deviation: float = 0.004  # metres off the fitted plane around the rim
