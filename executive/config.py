@@ -59,7 +59,8 @@ class PlannerConfig:
 @dataclass(frozen=True)
 class PerceptionConfig:
     heightmap_resolution: float = 0.002
-    max_proposals: int = 20
+    max_proposals: int = 100  # per view: enough to cover every object, so suppression leaves alternatives
+    proposal_spacing_px: int = 12  # non-maximum suppression radius, pixels
     empty_cells: int = 150  # fewer foreground heightmap cells than this: the source is empty
 
 
@@ -237,10 +238,11 @@ def parse_deployment(raw: dict[str, Any], path: Path) -> Deployment:
         alternative_spacing=r.get(pl, "alternative_spacing", "planner", float, 0.03, positive=True),
     )
     pe = r.table(raw, "perception", "", required=False)
-    r.no_extra(pe, {"heightmap_resolution", "max_proposals", "empty_cells"}, "perception")
+    r.no_extra(pe, {"heightmap_resolution", "max_proposals", "proposal_spacing_px", "empty_cells"}, "perception")
     perception = PerceptionConfig(
         heightmap_resolution=r.get(pe, "heightmap_resolution", "perception", float, 0.002, positive=True),
-        max_proposals=r.get(pe, "max_proposals", "perception", int, 20, positive=True),
+        max_proposals=r.get(pe, "max_proposals", "perception", int, 100, positive=True),
+        proposal_spacing_px=r.get(pe, "proposal_spacing_px", "perception", int, 12, positive=True),
         empty_cells=r.get(pe, "empty_cells", "perception", int, 150, positive=True),
     )
 

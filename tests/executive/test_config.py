@@ -79,7 +79,7 @@ def test_cli_bad_deployment_exits_2_with_one_line_and_starts_nothing(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "executive.cli", "run", "--deployment", str(path),
                            "--runs-dir", str(runs)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
-    lines = [l for l in proc.stderr.splitlines() if l.strip() and "pybullet build time" not in l]
+    lines = [l for l in proc.stderr.splitlines() if l.strip()]
     assert lines == [f"pickfirst: {path}: devices.arm.backend: unknown backend 'warp' for role 'arm' "
                      f"(expected one of: sim)"]
     assert not runs.exists()

@@ -1,0 +1,1 @@
+"""pickfirst executive package."""

@@ -1,0 +1,112 @@
+"""The task planner: which proposal to try, which alternatives, where to place.
+
+Policy lives here, not in behaviours (docs/architecture.md). The walking skeleton's
+planner ranks proposals by score, zeroes those within `suppression_radius` of a failed
+attempt of the same primitive, and hands the tree a short list of alternatives at
+least `alternative_spacing` apart to try in quick succession. Every decision carries
+an explanation for the trace. Time comes from the injected clock.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from executive.clock import Clock
+from executive.config import PlannerConfig
+
+
+@dataclass(frozen=True)
+class Attempt:
+    time: float
+    primitive: str
+    position: tuple[float, float, float]
+    success: bool
+    reason: str = ""
+
+
+@dataclass
+class Decision:
+    """What the tree should try, best first, and why."""
+
+    alternatives: list[Any]
+    considered: int
+    suppressed: int
+    explanation: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def empty(self) -> bool:
+        return not self.alternatives
+
+
+class Planner:
+    def __init__(self, config: PlannerConfig, clock: Clock) -> None:
+        self.config = config
+        self.clock = clock
+        self.history: list[Attempt] = []
+        self._placements: dict[str, int] = {}
+
+    # -- picking --------------------------------------------------------------------
+    def suppressed(self, proposal: Any) -> bool:
+        """True if a failed attempt of the same primitive lies within the suppression radius."""
+        pos = np.asarray(proposal.position, dtype=float)
+        for a in self.history:
+            if not a.success and a.primitive == proposal.primitive:
+                if float(np.linalg.norm(pos - np.asarray(a.position))) < self.config.suppression_radius:
+                    return True
+        return False
+
+    def decide(self, proposals: Sequence[Any]) -> Decision:
+        """Rank, suppress, and pick alternatives spaced apart."""
+        scored = []
+        suppressed = 0
+        for prop in proposals:
+            if self.suppressed(prop):
+                suppressed += 1
+                continue
+            scored.append((float(prop.score), prop))
+        scored.sort(key=lambda sp: -sp[0])
+        chosen: list[Any] = []
+        for score, prop in scored:
+            if score <= 0.0:
+                break
+            pos = np.asarray(prop.position, dtype=float)
+            if all(np.linalg.norm(pos - np.asarray(c.position)) >= self.config.alternative_spacing for c in chosen):
+                chosen.append(prop)
+            if len(chosen) >= self.config.alternatives:
+                break
+        explanation = [
+            {"primitive": c.primitive, "score": round(float(c.score), 4),
+             "position": [round(float(v), 4) for v in c.position]}
+            for c in chosen
+        ]
+        return Decision(chosen, len(proposals), suppressed, explanation)
+
+    def record(self, proposal: Any, success: bool, reason: str = "") -> Attempt:
+        attempt = Attempt(self.clock.now(), proposal.primitive,
+                          tuple(float(v) for v in proposal.position), success, reason)  # type: ignore[arg-type]
+        self.history.append(attempt)
+        return attempt
+
+    # -- placing --------------------------------------------------------------------
+    def choose_bin(self, storage: Sequence[str]) -> str:
+        """The storage bin that has received the fewest objects (first on ties)."""
+        if not storage:
+            raise ValueError("no storage location to place in")
+        return min(storage, key=lambda name: (self._placements.get(name, 0), list(storage).index(name)))
+
+    def place_spot(self, center: Sequence[float], size: Sequence[float], index: int | None = None) -> np.ndarray:
+        """A drop point in a bin: cycle over a 3 x 2 grid so objects don't pile up."""
+        n = index if index is not None else 0
+        cols, rows = 3, 2
+        i, j = n % cols, (n // cols) % rows
+        x = center[0] + (i - (cols - 1) / 2) * size[0] / cols
+        y = center[1] + (j - (rows - 1) / 2) * size[1] / rows
+        return np.array([x, y, center[2]])
+
+    def placed(self, bin_name: str) -> int:
+        """Note a placement; returns how many this bin had before."""
+        before = self._placements.get(bin_name, 0)
+        self._placements[bin_name] = before + 1
+        return before

@@ -1,0 +1,215 @@
+"""Run a task: build the cell from a deployment, tick the tree, write the run directory.
+
+    runs/<id>/trace.jsonl   the tick trace (executive/trace.py)
+    runs/<id>/summary.json  what happened, in numbers
+
+The cell is always closed, and the summary written, however the run ends (finished,
+budget, attempts exhausted, an exception): nothing is lost on a fault.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import logging
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, TextIO
+
+import py_trees
+from py_trees.common import Status
+
+from executive.cell_builder import build_cell
+from executive.clock import Clock, SourceClock, WallClock
+from executive.config import Deployment
+from executive.planner import Planner
+from executive.trace import TraceRecorder
+from hal.cell import Cell
+from perception.recognition import ProductIndex
+from trees.base import clear_task_blackboard
+from trees.context import PerceptionSettings, TaskContext
+from trees.stow import create_stow_tree
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class RunOptions:
+    seed: int | None = None
+    objects: int | None = None
+    budget_s: float | None = None
+    runs_dir: Path = Path("runs")
+    run_id: str | None = None
+
+
+@dataclass
+class RunStats:
+    """Counts kept while the tree runs, from the events behaviours emit."""
+
+    attempts: Counter = field(default_factory=Counter)
+    successes: Counter = field(default_factory=Counter)
+    recognitions: int = 0
+    recognition_correct: int = 0
+    placed: int = 0
+    faults: int = 0
+    last: dict[str, Any] = field(default_factory=dict)
+
+    def on_event(self, kind: str, data: dict[str, Any]) -> None:
+        if kind == "attempt":
+            self.attempts[data["primitive"]] += 1
+            if data["success"]:
+                self.successes[data["primitive"]] += 1
+        elif kind == "recognition":
+            self.recognitions += 1
+            if data.get("truth") is not None and data.get("name") == data["truth"]:
+                self.recognition_correct += 1
+        elif kind == "place":
+            self.placed += 1
+        elif kind == "fault":
+            self.faults += 1
+        self.last[kind] = data
+
+
+def new_run_id() -> str:
+    return _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")[:-3]
+
+
+def _progress(stream: TextIO) -> Callable[[str], None]:
+    def say(line: str) -> None:
+        print(line, file=stream, flush=True)
+    return say
+
+
+def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run the stow task to the end; returns the summary (also written to summary.json)."""
+    say = say or _progress(sys.stderr)
+    run_id = options.run_id or new_run_id()
+    run_dir = Path(options.runs_dir) / run_id
+    run_dir.mkdir(parents=True, exist_ok=False)
+    wall_start = time.monotonic()
+    overrides = {"seed": options.seed, "objects": options.objects}
+    budget = options.budget_s if options.budget_s is not None else deployment.run.budget_s
+    cell = build_cell(deployment, overrides)
+    summary: dict[str, Any] = {"run_id": run_id, "deployment": str(deployment.path), "task": "stow",
+                               "status": "error"}
+    recorder = None
+    initial: list[str] | None = None
+    stats = RunStats()
+    try:
+        cell.start()
+        truth = cell.ground_truth
+        clock = _task_clock(deployment, cell)
+        source = cell.source()
+        initial = truth.contents(source) if truth is not None else None
+        items = cell.catalog.items()
+        planner = Planner(deployment.planner, clock)
+        task = TaskContext(
+            cell=cell, planner=planner, clock=clock, budget_s=budget,
+            perception=PerceptionSettings(**deployment.perception.__dict__),
+            recognizer=ProductIndex([(it.name, it.images) for it in items]),
+            masses={it.name: it.mass for it in items}, started_at=clock.now(),
+        )
+        clear_task_blackboard()
+        tree = py_trees.trees.BehaviourTree(create_stow_tree())
+        header = {"deployment": {"path": str(deployment.path), "name": deployment.name},
+                  "task": {"kind": "stow", "budget_s": budget, "seed": options.seed, "objects": options.objects},
+                  "run_id": run_id}
+        recorder = TraceRecorder(run_dir / "trace.jsonl", tree, header, clock)
+
+        def emit(kind: str, **data: Any) -> None:
+            if kind == "recognition" and truth is not None:
+                data["truth"] = truth.held_object()
+            stats.on_event(kind, data)
+            recorder.event(kind, **data)
+
+        task.emit = emit
+        tree.setup(task=task)
+        say(f"pickfirst: stow run {run_id}: {len(items)} catalog items, "
+            f"{'?' if initial is None else len(initial)} objects in {source}, budget {budget:.0f} s")
+        reason = _tick_until_done(tree, deployment.run.max_attempts, stats, say, clock, task)
+        summary["status"] = reason
+    except KeyboardInterrupt:
+        summary["status"] = "interrupted"
+        raise
+    finally:
+        summary.update(_summarise(cell, stats, wall_start, initial))
+        try:
+            cell.close()
+        finally:
+            if recorder is not None:
+                recorder.close()
+            (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    summary["run_dir"] = str(run_dir)
+    return summary
+
+
+def _task_clock(deployment: Deployment, cell: Cell) -> Clock:
+    if deployment.run.clock == "sim":
+        truth = cell.ground_truth
+        if truth is None:
+            raise RuntimeError("run.clock = 'sim' needs a ground_truth device (the simulator)")
+        return SourceClock(truth.sim_time)
+    return WallClock()
+
+
+STALL_TICKS = 3  # ticks in a row without a pick attempt: nothing left that perception can offer
+
+
+def _tick_until_done(tree: py_trees.trees.BehaviourTree, max_attempts: int, stats: RunStats,
+                     say: Callable[[str], None], clock: Clock, task: TaskContext) -> str:
+    idle = 0
+    while True:
+        attempts_before = sum(stats.attempts.values())
+        tree.tick()
+        root = tree.root
+        if root.status is Status.SUCCESS:
+            finished = next((c for c in root.children if c.status is Status.SUCCESS), None)
+            return "finished: " + (finished.feedback_message if finished is not None else "done")
+        placed = stats.last.get("place")
+        attempts = sum(stats.attempts.values())
+        line = f"[tick {tree.count:3d}] t={task.elapsed():6.1f} s  attempts {attempts:3d}  placed {stats.placed:3d}"
+        if placed is not None and stats.last.get("_shown") is not placed:
+            stats.last["_shown"] = placed
+            line += f"  last: {placed['name'] or 'unknown'} -> {placed['bin']}"
+        else:
+            failed = next((n for n in reversed(list(root.iterate())) if n.status is Status.FAILURE
+                           and n.feedback_message), None)
+            if failed is not None:
+                line += f"  failed at {failed.name}: {failed.feedback_message}"
+        say(line)
+        if attempts >= max_attempts:
+            return f"stopped: {attempts} attempts (run.max_attempts)"
+        idle = idle + 1 if attempts == attempts_before else 0
+        if idle >= STALL_TICKS:
+            return f"stopped: nothing to try in {idle} ticks in a row"
+
+
+def _summarise(cell: Cell, stats: RunStats, wall_start: float, initial: list[str] | None) -> dict[str, Any]:
+    truth = cell.ground_truth
+    out: dict[str, Any] = {
+        "attempts": dict(stats.attempts),
+        "successes": dict(stats.successes),
+        "attempts_total": sum(stats.attempts.values()),
+        "successes_total": sum(stats.successes.values()),
+        "placed": stats.placed,
+        "recognitions": stats.recognitions,
+        "recognition_correct": stats.recognition_correct if truth is not None else None,
+        "faults": stats.faults,
+        "wall_s": round(time.monotonic() - wall_start, 3),
+        "sim_s": None,
+        "objects_total": None if initial is None else len(initial),
+        "objects_stowed": None,
+        "remaining": None,
+    }
+    if truth is not None:
+        try:
+            out["sim_s"] = round(truth.sim_time(), 3)
+            out["objects_stowed"] = sum(len(truth.contents(name)) for name in cell.storage())
+            out["remaining"] = truth.contents(cell.source())
+        except Exception as exc:  # the summary is written even when the simulator is gone
+            log.warning("ground truth unavailable for the summary: %s", exc)
+    attempts = out["attempts_total"]
+    out["success_rate"] = round(out["successes_total"] / attempts, 4) if attempts else None
+    return out

@@ -1,0 +1,77 @@
+"""The stow task end to end in the pybullet cell: every layer, real physics, real perception."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from executive.config import DEFAULT_DEPLOYMENT, load_deployment
+from executive.runner import RunOptions, run_stow
+from executive.trace import FORMAT, read_trace
+
+
+def stow(tmp_path, seed, objects, run_id="run"):
+    dep = load_deployment(DEFAULT_DEPLOYMENT)
+    lines = []
+    summary = run_stow(dep, RunOptions(seed=seed, objects=objects, runs_dir=tmp_path, run_id=run_id), lines.append)
+    return summary, lines
+
+
+def test_small_scene_is_stowed_completely_and_traced(tmp_path):
+    summary, lines = stow(tmp_path, seed=3, objects=4)
+    assert summary["status"] == "finished: source is empty"
+    assert summary["objects_total"] == 4
+    assert summary["objects_stowed"] == 4 and summary["remaining"] == []
+    assert summary["recognition_correct"] == 4 == summary["recognitions"]
+    assert summary["successes_total"] == 4 <= summary["attempts_total"]
+    assert set(summary["attempts"]) <= {"suction-down", "suction-side"}
+    assert summary["sim_s"] > 0 and summary["wall_s"] > 0
+    assert any("placed" in line for line in lines)  # progress was shown
+
+    run_dir = tmp_path / "run"
+    on_disk = json.loads((run_dir / "summary.json").read_text())
+    assert on_disk["objects_stowed"] == 4
+    records = read_trace(run_dir / "trace.jsonl")
+    header, rest = records[0], records[1:]
+    assert header["kind"] == "header" and header["format"] == FORMAT
+    names = [n["name"] for n in header["tree"]]
+    assert names[0] == "stow" and "suction pick" in names and "recognize" in names
+    ticks = [r for r in rest if r["kind"] == "tick"]
+    assert ticks[-1]["status"] == "SUCCESS" and all(t["status"] != "SUCCESS" for t in ticks[:-1])
+    ids = {n["id"] for n in header["tree"]}
+    assert all(node["id"] in ids for t in ticks for node in t["nodes"])
+    events = [r for r in rest if r["kind"] == "event"]
+    attempts = [e for e in events if e["type"] == "attempt"]
+    assert len(attempts) == summary["attempts_total"]
+    recognitions = [e for e in events if e["type"] == "recognition"]
+    assert all(e["name"] == e["truth"] for e in recognitions)
+    assert len([e for e in events if e["type"] == "place" and e["confirmed"]]) == 4
+
+
+def test_same_seed_same_run(tmp_path):
+    a, _ = stow(tmp_path, seed=4, objects=3, run_id="a")
+    b, _ = stow(tmp_path, seed=4, objects=3, run_id="b")
+
+    def attempts(run):
+        return [(e["primitive"], e["position"], e["success"]) for e in read_trace(tmp_path / run / "trace.jsonl")
+                if e.get("type") == "attempt"]
+
+    assert attempts("a") == attempts("b")
+    assert a["sim_s"] == b["sim_s"]
+
+
+def test_the_default_demo_stows_at_least_8_of_10(tmp_path):
+    summary, _ = stow(tmp_path, seed=None, objects=None)
+    assert summary["objects_total"] == 10
+    assert summary["objects_stowed"] >= 8
+    assert summary["recognition_correct"] >= 8
+
+
+def test_cli_run_prints_a_json_summary_and_writes_the_run(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "executive.cli", "run", "--seed", "3", "--objects", "2",
+                           "--runs-dir", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["objects_total"] == 2
+    assert (tmp_path / summary["run_dir"].split("/")[-1] / "trace.jsonl").exists()
+    assert "pickfirst: stow run" in proc.stderr and "pybullet build time" not in proc.stderr

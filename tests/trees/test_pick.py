@@ -1,0 +1,110 @@
+"""Pick behaviours against a scripted HAL: alternatives, feedback to the planner, lift check."""
+import numpy as np
+import py_trees
+import pytest
+from py_trees.common import Status
+
+from perception.types import SUCTION_DOWN, SUCTION_SIDE, SuctionProposal
+from trees.pick import Lift, SelectProposal, SuctionPick, approach_axis
+
+
+def prop(x, y, score, primitive=SUCTION_DOWN, normal=(0.0, 0.0, 1.0), z=0.03):
+    return SuctionProposal(np.array([x, y, z]), np.array(normal), primitive, score, (0, 0))
+
+
+@pytest.fixture(autouse=True)
+def fresh_blackboard():
+    py_trees.blackboard.Blackboard.clear()
+    yield
+    py_trees.blackboard.Blackboard.clear()
+
+
+def run(behaviour, task, **bb):
+    writer = py_trees.blackboard.Client(name="test")
+    for key, value in bb.items():
+        writer.register_key(key=f"/task/{key}", access=py_trees.common.Access.WRITE)
+        writer.set(f"/task/{key}", value)
+    behaviour.setup(task=task)
+    behaviour.tick_once()
+    return behaviour.status
+
+
+def read(key):
+    return py_trees.blackboard.Blackboard.get(f"/task/{key}")
+
+
+def test_alternatives_are_tried_in_order_until_one_seals(scripted):
+    task, events = scripted(good_spots=[(0.10, 0.0)])
+    proposals = [prop(0.0, 0.0, 0.9), prop(0.10, 0.0, 0.8), prop(0.2, 0.0, 0.7)]
+    assert run(SelectProposal(), task, proposals=proposals) is Status.SUCCESS
+    status = run(SuctionPick(), task)
+    assert status is Status.SUCCESS
+    pick = read("pick")
+    assert np.allclose(pick.proposal.position, (0.10, 0.0, 0.03))
+    attempts = [d for k, d in events if k == "attempt"]
+    assert [(a["success"], a["reason"]) for a in attempts] == [(False, "no seal"), (True, "sealed")]
+    history = task.planner.history
+    assert [h.success for h in history] == [False, True]
+    # the failed spot is now suppressed: the planner won't offer it again
+    assert task.planner.suppressed(proposals[0]) and not task.planner.suppressed(proposals[2])
+    # the first alternative's vacuum was switched off again before moving on
+    assert task.cell.suction.calls == ["on", "off", "on"]
+
+
+def test_no_seal_anywhere_fails_with_each_reason(scripted):
+    task, events = scripted(good_spots=[], surface_z=lambda x, y: None if x > 0.15 else 0.03)
+    proposals = [prop(0.0, 0.0, 0.9), prop(0.2, 0.0, 0.8)]
+    run(SelectProposal(), task, proposals=proposals)
+    pick = SuctionPick()
+    assert run(pick, task) is Status.FAILURE
+    assert "no seal" in pick.feedback_message and "no contact" in pick.feedback_message
+    assert len(task.planner.history) == 2 and not any(h.success for h in task.planner.history)
+
+
+def test_unsafe_approach_is_skipped_without_moving(scripted):
+    task, events = scripted(good_spots=[(0.0, 0.0)])
+    low = prop(0.0, 0.0, 0.9, z=0.005)  # the 3 cm overshoot would go below the workspace floor
+    run(SelectProposal(), task, proposals=[low])
+    assert run(SuctionPick(), task) is Status.FAILURE
+    assert task.cell.arm.log == []
+    assert task.planner.history[0].reason.startswith("unsafe")
+
+
+def test_select_fails_when_everything_is_suppressed(scripted):
+    task, _ = scripted()
+    p = prop(0.0, 0.0, 0.9)
+    task.planner.record(p, False, "no seal")
+    sel = SelectProposal()
+    assert run(sel, task, proposals=[p, prop(0.01, 0.0, 0.8)]) is Status.FAILURE
+    assert "2 of 2 suppressed" in sel.feedback_message
+
+
+def test_lift_fails_if_the_seal_is_lost(scripted):
+    task, _ = scripted(good_spots=[(0.0, 0.0)])
+    run(SelectProposal(), task, proposals=[prop(0.0, 0.0, 0.9)])
+    assert run(SuctionPick(), task) is Status.SUCCESS
+    task.cell.suction.drop_on_lift = True
+    lift = Lift()
+    assert run(lift, task) is Status.FAILURE
+    assert lift.feedback_message == "object lost during lift"
+    assert task.cell.suction.calls[-1] == "off"
+
+
+def test_the_cup_approaches_square_on_against_the_normal():
+    side = prop(0.0, 0.0, 0.5, SUCTION_SIDE, normal=(1.0, 0.0, 0.0))
+    assert np.allclose(approach_axis(side), (-1.0, 0.0, 0.0))
+    tilted = approach_axis(prop(0, 0, 0.5, normal=(0.2, 0.0, 0.98)))
+    assert np.allclose(tilted, -np.array([0.2, 0.0, 0.98]) / np.linalg.norm([0.2, 0.0, 0.98]))
+
+
+def test_a_new_task_starts_with_a_clean_blackboard():
+    from trees.base import clear_task_blackboard
+
+    writer = py_trees.blackboard.Client(name="old run")
+    writer.register_key(key="/task/source_empty", access=py_trees.common.Access.WRITE)
+    writer.register_key(key="/other/keep", access=py_trees.common.Access.WRITE)
+    writer.set("/task/source_empty", True)
+    writer.set("/other/keep", 1)
+    clear_task_blackboard()
+    assert "/task/source_empty" not in py_trees.blackboard.Blackboard.storage
+    assert py_trees.blackboard.Blackboard.get("/other/keep") == 1

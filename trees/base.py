@@ -1,0 +1,66 @@
+"""The one base class of pickfirst's behaviours.
+
+A behaviour declares the blackboard keys it reads and writes (in the `/task`
+namespace), receives the `TaskContext` in `setup(task=...)`, and implements `step()`.
+A HAL error during `step()` is a FAILURE with the error as feedback, and an event in
+the trace: the tree decides what to do about it, the behaviour never swallows it silently.
+"""
+from __future__ import annotations
+
+from typing import ClassVar
+
+import py_trees
+from py_trees.common import Access, Status
+
+from hal.errors import HalError
+from trees.context import TaskContext
+
+NAMESPACE = "/task"
+
+
+def clear_task_blackboard() -> None:
+    """Forget every key of the task namespace: a new task must not see the last one's
+    values (py_trees' blackboard is process-wide storage)."""
+    storage = py_trees.blackboard.Blackboard.storage
+    for key in [k for k in storage if k.startswith(NAMESPACE + "/")]:
+        py_trees.blackboard.Blackboard.unset(key)
+
+
+class TaskBehaviour(py_trees.behaviour.Behaviour):
+    READS: ClassVar[tuple[str, ...]] = ()
+    WRITES: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, name: str | None = None) -> None:
+        super().__init__(name or self.__class__.__name__)
+        self.bb = self.attach_blackboard_client(name=self.name, namespace=NAMESPACE)
+        for key in self.READS:
+            self.bb.register_key(key=key, access=Access.READ)
+        for key in self.WRITES:
+            self.bb.register_key(key=key, access=Access.WRITE)
+        self.task: TaskContext | None = None
+
+    def setup(self, **kwargs) -> None:
+        task = kwargs.get("task")
+        if not isinstance(task, TaskContext):
+            raise TypeError(f"{self.name}: setup needs task=TaskContext(...), got {type(task).__name__}")
+        self.task = task
+
+    def update(self) -> Status:
+        assert self.task is not None, f"{self.name}: setup() was not called"
+        try:
+            return self.step()
+        except HalError as exc:
+            self.feedback_message = f"device error: {exc}"
+            self.task.emit("fault", node=self.name, device=exc.device, operation=exc.operation,
+                           error=type(exc).__name__, detail=exc.detail)
+            return Status.FAILURE
+
+    def step(self) -> Status:
+        raise NotImplementedError
+
+    def read(self, key: str, default=None):
+        """A blackboard value of this behaviour's namespace, or `default` if unset."""
+        try:
+            return self.bb.get(key)
+        except KeyError:
+            return default

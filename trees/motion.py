@@ -1,0 +1,35 @@
+"""Tool poses for the primitives: pure geometry, no devices."""
+from __future__ import annotations
+
+import numpy as np
+
+from hal.types import Pose
+
+DOWN = np.array([0.0, 0.0, -1.0])
+
+
+def orientation_for_axis(axis: np.ndarray) -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w) turning the tool's +z onto `axis` (the approach direction)."""
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(np.dot(z, a))
+    if c < -1.0 + 1e-9:  # straight down: half a turn about x
+        return (1.0, 0.0, 0.0, 0.0)
+    v = np.cross(z, a)
+    q = np.array([v[0], v[1], v[2], 1.0 + c])
+    q /= np.linalg.norm(q)
+    return tuple(float(x) for x in q)  # type: ignore[return-value]
+
+
+def pose_along(point: np.ndarray, axis: np.ndarray, offset: float) -> Pose:
+    """The tool at `point` moved `offset` metres back against the approach `axis`."""
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    return Pose.from_arrays(np.asarray(point, dtype=float) - offset * a, orientation_for_axis(a))
+
+
+def above(point: np.ndarray, z: float, axis: np.ndarray = DOWN) -> Pose:
+    p = np.asarray(point, dtype=float).copy()
+    p[2] = z
+    return Pose.from_arrays(p, orientation_for_axis(axis))

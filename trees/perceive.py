@@ -1,0 +1,102 @@
+"""Perceive the source bin: capture its cameras, fuse a heightmap, propose suction points."""
+from __future__ import annotations
+
+import numpy as np
+from py_trees.common import Status
+
+from hal.types import RGBDFrame
+from perception.geometry import backproject, transform_points
+from perception.heightmap import fuse_heightmap
+from perception.suction import suction_affordance, suction_proposals
+from perception.types import Bounds, CameraView
+from trees.base import TaskBehaviour
+from trees.motion import above
+
+FLOOR_MARGIN = 0.006  # metres above the bin floor that count as an object
+WALL_MARGIN = 0.01  # metres inside the walls
+
+
+def frame_to_view(frame: RGBDFrame) -> CameraView:
+    return CameraView(frame.color, frame.depth, frame.intrinsics.matrix(), frame.cam_to_world)
+
+
+def location_bounds(center, size, wall_height: float, margin: float = 0.0) -> Bounds:
+    cx, cy, cz = center
+    sx, sy = size
+    return Bounds((cx - sx / 2 + margin, cx + sx / 2 - margin), (cy - sy / 2 + margin, cy + sy / 2 - margin),
+                  (cz, cz + wall_height + 0.3))
+
+
+def object_mask(view: CameraView, bounds: Bounds, floor_margin: float = FLOOR_MARGIN) -> np.ndarray:
+    """Pixels whose point lies inside the bin and above its floor: objects, without a background capture."""
+    pts = transform_points(backproject(view.depth, view.K), view.cam_to_world)
+    with np.errstate(invalid="ignore"):
+        inside = ((pts[..., 0] >= bounds.x[0]) & (pts[..., 0] <= bounds.x[1])
+                  & (pts[..., 1] >= bounds.y[0]) & (pts[..., 1] <= bounds.y[1])
+                  & (pts[..., 2] > bounds.z[0] + floor_margin))
+    return inside
+
+
+def occupied_cells(heightmap, wall_margin: float) -> int:
+    """Foreground cells above the floor, away from the walls (whose inner faces show at the edges)."""
+    m = max(int(round(wall_margin / heightmap.resolution)), 0)
+    fg = heightmap.foreground & (heightmap.height > FLOOR_MARGIN)
+    if m:
+        fg = fg[m:-m, m:-m]
+    return int(np.count_nonzero(fg))
+
+
+class CaptureSource(TaskBehaviour):
+    """Move the arm home, out of the cameras' view; capture every camera over the
+    source bin, and the source scale's reading."""
+
+    WRITES = ("frames", "source_grams_before")
+
+    def step(self) -> Status:
+        cell = self.task.cell
+        source = cell.source()
+        cell.arm.move_to(above(cell.arm.pose().xyz, self.task.motion.safe_z))
+        cell.arm.home()
+        frames = [cam.capture() for cam in cell.cameras_of(source)]
+        self.bb.frames = frames
+        scale = cell.scale_of(source)
+        self.bb.source_grams_before = scale.reading().grams if scale is not None else None
+        self.feedback_message = f"{len(frames)} frames of {source}"
+        return Status.SUCCESS
+
+
+class ProposeSuction(TaskBehaviour):
+    """Heightmap of the source, and suction proposals from every view, best first.
+
+    FAILURE with `source_empty` set when the heightmap shows (almost) nothing in the bin.
+    """
+
+    READS = ("frames",)
+    WRITES = ("heightmap", "proposals", "source_empty")
+
+    def step(self) -> Status:
+        cell, settings = self.task.cell, self.task.perception
+        loc = cell.locations[cell.source()]
+        bounds = location_bounds(loc.center, loc.size, loc.wall_height)
+        inner = location_bounds(loc.center, loc.size, loc.wall_height, margin=WALL_MARGIN)
+        views = [frame_to_view(f) for f in self.bb.frames]
+        heightmap = fuse_heightmap(views, None, bounds, resolution=settings.heightmap_resolution)
+        self.bb.heightmap = heightmap
+        occupied = occupied_cells(heightmap, WALL_MARGIN)
+        if occupied < settings.empty_cells:
+            self.bb.source_empty = True
+            self.bb.proposals = []
+            self.feedback_message = f"source empty ({occupied} occupied cells)"
+            return Status.FAILURE
+        proposals = []
+        for i, view in enumerate(views):
+            smap = suction_affordance(view, foreground=object_mask(view, inner))
+            proposals.extend(suction_proposals(smap, max_proposals=settings.max_proposals,
+                                               min_distance_px=settings.proposal_spacing_px, bounds=inner,
+                                               peaks_only=False,
+                                               view_index=i))
+        proposals.sort(key=lambda p: -p.score)
+        self.bb.source_empty = False
+        self.bb.proposals = proposals
+        self.feedback_message = f"{len(proposals)} suction proposals, {occupied} occupied cells"
+        return Status.SUCCESS if proposals else Status.FAILURE

@@ -1,0 +1,43 @@
+"""Place the held object in a storage bin: over a spot, lower until contact, release."""
+from __future__ import annotations
+
+import numpy as np
+from py_trees.common import Status
+
+from hal.types import Pose
+from trees.base import TaskBehaviour
+from trees.motion import above
+
+CONFIRM_FRACTION = 0.5  # the bin's scale must gain at least this share of the object's mass
+
+
+class PlaceInStorage(TaskBehaviour):
+    """The planner picks the bin and the spot; the bin's scale confirms the placement."""
+
+    READS = ("recognition",)
+    WRITES = ("placed",)
+
+    def step(self) -> Status:
+        cell, motion, planner = self.task.cell, self.task.motion, self.task.planner
+        arm, suction = cell.arm, cell.suction
+        bin_name = planner.choose_bin(cell.storage())
+        loc = cell.locations[bin_name]
+        scale = cell.scale_of(bin_name)
+        before = scale.reading().grams if scale is not None else None
+        spot = planner.place_spot(loc.center, loc.size, planner.placed(bin_name))
+        arm.move_to(above(arm.pose().xyz, motion.safe_z))
+        arm.move_to(above(spot, motion.safe_z))
+        down = arm.guarded_move(Pose.from_arrays(spot + np.array([0, 0, 0.005]), above(spot, 0).orientation),
+                                motion.place_speed)
+        suction.release()
+        arm.move_to(above(down.pose.xyz, motion.safe_z))
+        recognition = self.read("recognition")
+        name = recognition.name if recognition is not None else None
+        gained = None if before is None else (scale.reading().grams - before) / 1000.0
+        expected = self.task.masses.get(name) if name else None
+        confirmed = gained is None or expected is None or gained >= CONFIRM_FRACTION * expected
+        self.bb.placed = {"bin": bin_name, "name": name, "gained_kg": gained, "confirmed": confirmed}
+        self.task.emit("place", bin=bin_name, name=name, gained_kg=None if gained is None else round(gained, 4),
+                       confirmed=confirmed, contact=down.hit)
+        self.feedback_message = f"{name or 'unknown'} in {bin_name}" + ("" if confirmed else " (scale disagrees)")
+        return Status.SUCCESS
