@@ -3,7 +3,8 @@
     pickfirst run [--deployment FILE] [--seed N] [--objects N] [--budget SECONDS]
 
 A bad deployment ends with one line naming the file, the key and what was expected,
-and exit status 2; nothing is started.
+and exit status 2; nothing is started. A device that fails to start ends with one
+line naming the device and exit status 3, after every started device is closed.
 """
 from __future__ import annotations
 
@@ -15,8 +16,10 @@ import sys
 from pathlib import Path
 
 from executive.config import DEFAULT_DEPLOYMENT, ConfigError, load_deployment
+from hal.errors import HalError
 
 EXIT_CONFIG = 2
+EXIT_DEVICE = 3
 
 
 def _positive_int(text: str) -> int:
@@ -82,6 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"pickfirst: {exc}", file=sys.stderr)
         return EXIT_CONFIG
+    except HalError as exc:  # a device failed to start or failed outside any behaviour
+        print(f"pickfirst: device error: {exc} (the run directory holds what was done)", file=sys.stderr)
+        return EXIT_DEVICE
     except KeyboardInterrupt:
         print("pickfirst: interrupted; the run directory holds what was done", file=sys.stderr)
         return 130

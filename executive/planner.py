@@ -44,14 +44,15 @@ class Planner:
     def __init__(self, config: PlannerConfig, clock: Clock) -> None:
         self.config = config
         self.clock = clock
-        self.history: list[Attempt] = []
+        self.history: list[Attempt] = []  # physical attempts, successes and failures
+        self.rejected: list[Attempt] = []  # proposals refused without moving (unsafe approach)
         self._placements: dict[str, int] = {}
 
     # -- picking --------------------------------------------------------------------
     def suppressed(self, proposal: Any) -> bool:
         """True if a failed attempt of the same primitive lies within the suppression radius."""
         pos = np.asarray(proposal.position, dtype=float)
-        for a in self.history:
+        for a in self.history + self.rejected:
             if not a.success and a.primitive == proposal.primitive:
                 if float(np.linalg.norm(pos - np.asarray(a.position))) < self.config.suppression_radius:
                     return True
@@ -84,10 +85,20 @@ class Planner:
         return Decision(chosen, len(proposals), suppressed, explanation)
 
     def record(self, proposal: Any, success: bool, reason: str = "") -> Attempt:
-        attempt = Attempt(self.clock.now(), proposal.primitive,
-                          tuple(float(v) for v in proposal.position), success, reason)  # type: ignore[arg-type]
+        """The outcome of a physical attempt: it feeds suppression (and the primitive's history)."""
+        attempt = self._attempt(proposal, success, reason)
         self.history.append(attempt)
         return attempt
+
+    def reject(self, proposal: Any, reason: str) -> Attempt:
+        """A proposal refused before moving: suppressed like a failure, but no attempt of its primitive."""
+        attempt = self._attempt(proposal, False, reason)
+        self.rejected.append(attempt)
+        return attempt
+
+    def _attempt(self, proposal: Any, success: bool, reason: str) -> Attempt:
+        return Attempt(self.clock.now(), proposal.primitive,
+                       tuple(float(v) for v in proposal.position), success, reason)  # type: ignore[arg-type]
 
     # -- placing --------------------------------------------------------------------
     def choose_bin(self, storage: Sequence[str]) -> str:

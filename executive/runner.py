@@ -27,6 +27,7 @@ from executive.config import Deployment
 from executive.planner import Planner
 from executive.trace import TraceRecorder
 from hal.cell import Cell
+from hal.interfaces import LifecycleState
 from perception.recognition import ProductIndex
 from trees.base import clear_task_blackboard
 from trees.context import PerceptionSettings, TaskContext
@@ -203,7 +204,7 @@ def _summarise(cell: Cell, stats: RunStats, wall_start: float, initial: list[str
         "objects_stowed": None,
         "remaining": None,
     }
-    if truth is not None:
+    if truth is not None and truth.state is LifecycleState.ACTIVE:
         try:
             out["sim_s"] = round(truth.sim_time(), 3)
             out["objects_stowed"] = sum(len(truth.contents(name)) for name in cell.storage())

@@ -29,6 +29,16 @@ def approach_axis(proposal: SuctionProposal) -> np.ndarray:
     return -n / np.linalg.norm(n)
 
 
+def overshoot_above_floor(target: np.ndarray, axis: np.ndarray, overshoot: float, floor_z: float,
+                          clearance: float = 0.002) -> float:
+    """How far past the surface a guarded approach may aim without aiming into the bin floor."""
+    down = -float(axis[2])
+    if down <= 1e-6:
+        return overshoot
+    room = (float(target[2]) - floor_z - clearance) / down
+    return float(np.clip(room, 0.0, overshoot))
+
+
 class SelectProposal(TaskBehaviour):
     """Ask the planner for a short list of alternatives to try in quick succession."""
 
@@ -53,8 +63,9 @@ class SuctionPick(TaskBehaviour):
 
     A failed alternative goes back to the planner (it suppresses that spot) and the next
     is tried at once, as the paper's speed picking does with immediate vacuum feedback.
-    An alternative whose approach the safety envelope would refuse (a spot too close to
-    the floor for the overshoot, say) fails without moving.
+    The guarded move aims `approach_overshoot` past the surface, but never into the bin
+    floor. An alternative whose approach the safety envelope would refuse is rejected
+    without moving: the planner suppresses it, but it is no attempt of its primitive.
     """
 
     READS = ("decision",)
@@ -63,16 +74,20 @@ class SuctionPick(TaskBehaviour):
     def step(self) -> Status:
         arm, suction, motion = self.task.cell.arm, self.task.cell.suction, self.task.motion
         reasons = []
+        floor_z = self.task.cell.locations[self.task.cell.source()].center[2]
         for proposal in self.bb.decision.alternatives:
             axis = approach_axis(proposal)
             target = np.asarray(proposal.position, dtype=float)
             pre = pose_along(target, axis, motion.approach_distance)
-            goal = pose_along(target, axis, -motion.approach_overshoot)
+            goal = pose_along(target, axis, -overshoot_above_floor(target, axis, motion.approach_overshoot, floor_z))
             try:
                 arm.safety.check_move(arm.name, "guarded_move", pre, motion.approach_speed)
                 arm.safety.check_move(arm.name, "guarded_move", goal, motion.approach_speed)
             except SafetyViolation as exc:
-                reasons.append(self._attempt(proposal, False, f"unsafe: {exc.detail}", 0.0))
+                self.task.planner.reject(proposal, f"unsafe: {exc.detail}")
+                self.task.emit("rejected", primitive=proposal.primitive, reason=exc.detail,
+                               position=[round(float(v), 4) for v in proposal.position])
+                reasons.append(f"{proposal.primitive} refused: {exc.detail}")
                 continue
             arm.move_to(above(arm.pose().xyz, motion.safe_z))
             arm.move_to(above(pre.xyz, motion.safe_z, axis))

@@ -75,3 +75,26 @@ def test_cli_run_prints_a_json_summary_and_writes_the_run(tmp_path):
     assert summary["objects_total"] == 2
     assert (tmp_path / summary["run_dir"].split("/")[-1] / "trace.jsonl").exists()
     assert "pickfirst: stow run" in proc.stderr and "pybullet build time" not in proc.stderr
+
+
+def test_budget_spent_finishes_cleanly_and_lists_what_remains(tmp_path):
+    dep = load_deployment(DEFAULT_DEPLOYMENT)
+    summary = run_stow(dep, RunOptions(seed=3, objects=4, budget_s=5.0, runs_dir=tmp_path, run_id="r"),
+                       lambda line: None)
+    assert summary["status"].startswith("finished: budget spent")
+    assert summary["objects_stowed"] + len(summary["remaining"]) == 4
+    assert len(summary["remaining"]) >= 2
+
+
+def test_a_device_that_fails_to_start_is_one_line_and_exit_3(tmp_path):
+    text = DEFAULT_DEPLOYMENT.read_text().replace('camera = "tote-1"', 'camera = "tote-9"')
+    path = tmp_path / "cell.toml"
+    path.write_text(text)
+    proc = subprocess.run([sys.executable, "-m", "executive.cli", "run", "--deployment", str(path),
+                           "--runs-dir", str(tmp_path / "runs")], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 3
+    lines = [l for l in proc.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1 and lines[0].startswith("pickfirst: device error: tote_cam_1: configure: "
+                                                   "no simulated camera 'tote-9'")
+    summaries = list((tmp_path / "runs").glob("*/summary.json"))
+    assert len(summaries) == 1 and json.loads(summaries[0].read_text())["status"] == "error"

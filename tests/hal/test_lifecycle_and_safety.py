@@ -104,3 +104,12 @@ def test_pose_normalises_and_rejects_non_quaternions():
     assert p.orientation == (0.0, 0.0, 0.0, 1.0)
     with pytest.raises(ValueError):
         Pose.from_arrays((0, 0, 0), (0, 0, 0, 0))
+
+
+def test_a_stale_reading_is_a_fault():
+    from hal.errors import DeviceFault
+    from hal.interfaces import check_fresh
+
+    check_fresh("scale", "reading", timestamp=10.0, now=10.05, max_age=0.1)
+    with pytest.raises(DeviceFault, match=r"scale: reading: reading is 0.500 s old \(limit 0.100 s\)"):
+        check_fresh("scale", "reading", timestamp=10.0, now=10.5, max_age=0.1)

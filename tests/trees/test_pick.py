@@ -5,7 +5,7 @@ import pytest
 from py_trees.common import Status
 
 from perception.types import SUCTION_DOWN, SUCTION_SIDE, SuctionProposal
-from trees.pick import Lift, SelectProposal, SuctionPick, approach_axis
+from trees.pick import Lift, SelectProposal, SuctionPick, approach_axis, overshoot_above_floor
 
 
 def prop(x, y, score, primitive=SUCTION_DOWN, normal=(0.0, 0.0, 1.0), z=0.03):
@@ -61,13 +61,30 @@ def test_no_seal_anywhere_fails_with_each_reason(scripted):
     assert len(task.planner.history) == 2 and not any(h.success for h in task.planner.history)
 
 
-def test_unsafe_approach_is_skipped_without_moving(scripted):
-    task, events = scripted(good_spots=[(0.0, 0.0)])
-    low = prop(0.0, 0.0, 0.9, z=0.005)  # the 3 cm overshoot would go below the workspace floor
-    run(SelectProposal(), task, proposals=[low])
-    assert run(SuctionPick(), task) is Status.FAILURE
+def test_unsafe_approach_is_rejected_without_moving(scripted):
+    task, events = scripted(good_spots=[(0.98, 0.0)])
+    # a side spot at the workspace's edge: the pre-approach would leave the workspace box
+    edge = prop(0.98, 0.0, 0.9, SUCTION_SIDE, normal=(1.0, 0.0, 0.0))
+    run(SelectProposal(), task, proposals=[edge])
+    pick = SuctionPick()
+    assert run(pick, task) is Status.FAILURE
     assert task.cell.arm.log == []
-    assert task.planner.history[0].reason.startswith("unsafe")
+    assert task.planner.history == []  # no attempt of the primitive...
+    assert task.planner.rejected[0].reason.startswith("unsafe")
+    assert task.planner.suppressed(edge)  # ...but never offered again
+    assert [k for k, _ in events if k in ("attempt", "rejected")] == ["rejected"]
+    assert "refused" in pick.feedback_message
+
+
+def test_guarded_approach_never_aims_into_the_bin_floor(scripted):
+    task, _ = scripted(good_spots=[(0.0, 0.0)], surface_z=lambda x, y: 0.005)
+    low = prop(0.0, 0.0, 0.9, z=0.005)  # a thin object: a 3 cm overshoot would aim 2.5 cm into the floor
+    run(SelectProposal(), task, proposals=[low])
+    assert run(SuctionPick(), task) is Status.SUCCESS
+    guarded = [pos for kind, pos in task.cell.arm.log if kind == "guarded_move"]
+    assert guarded and guarded[0][2] == pytest.approx(0.002)
+    assert overshoot_above_floor(np.array([0, 0, 0.1]), np.array([0, 0, -1.0]), 0.03, 0.0) == 0.03
+    assert overshoot_above_floor(np.array([0, 0, 0.1]), np.array([1.0, 0, 0]), 0.03, 0.0) == 0.03
 
 
 def test_select_fails_when_everything_is_suppressed(scripted):
