@@ -1,0 +1,48 @@
+"""`pickfirst run`: run the stow task on a deployment."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from executive.config import DEFAULT_DEPLOYMENT, load_deployment
+
+
+def _non_negative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text}")
+    return value
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    run = subparsers.add_parser("run", help="run the stow task on a deployment")
+    run.add_argument("--deployment", type=Path, default=DEFAULT_DEPLOYMENT,
+                     help="deployment TOML file (default: deployments/sim.toml)")
+    run.add_argument("--seed", type=_non_negative_int, help="scene seed (sim backends), overrides [sim].seed")
+    run.add_argument("--objects", type=_non_negative_int,
+                     help="objects in the source (sim backends), overrides [sim].objects")
+    run.add_argument("--budget", type=_positive_float, help="time budget in seconds of the run clock")
+    run.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run directories go (default: runs)")
+    run.add_argument("--quiet", action="store_true", help="no progress lines, only the summary")
+    run.set_defaults(func=cmd_run)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    deployment = load_deployment(args.deployment)
+    from executive.runner import RunOptions, run_stow  # heavy imports only once the file is valid
+
+    options = RunOptions(seed=args.seed, objects=args.objects, budget_s=args.budget, runs_dir=args.runs_dir)
+    say = (lambda line: None) if args.quiet else None
+    summary = run_stow(deployment, options, say)
+    keys = ("status", "objects_total", "objects_stowed", "recognition_correct", "attempts", "successes",
+            "success_rate", "wall_s", "sim_s", "run_dir")
+    print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
+    return 0
