@@ -10,6 +10,7 @@ expected, e.g.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -51,9 +52,16 @@ class RunConfig:
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    suppression_radius: float = 0.02  # metres: no retry this close to a failed attempt
-    alternatives: int = 3
-    alternative_spacing: float = 0.03  # metres between the alternatives handed to the tree
+    """The paper's task-planner heuristics; every value can be set in `[planner]`."""
+
+    suppression_radius: float = 0.02  # metres: no retry of a primitive this close to its failure
+    alternatives: int = 3  # proposals handed to the tree per attempt (speed picking)
+    alternative_spacing: float = 0.03  # metres between those alternatives
+    suction_first_s: float = 180.0  # at the start of a task, grasp primitives are scaled by...
+    grasp_gamma_early: float = 0.5  # ...this factor
+    failure_window_s: float = 180.0  # failures of a primitive counted over this window
+    gamma_after_2_failures: float = 0.5  # gamma of a primitive with 2 or 3 failures in the window
+    gamma_after_more_than_3: float = 0.25  # gamma of a primitive with more than 3 failures
 
 
 @dataclass(frozen=True)
@@ -230,21 +238,8 @@ def parse_deployment(raw: dict[str, Any], path: Path) -> Deployment:
     if run.clock == "sim" and not any(d.role == "ground_truth" for d in devices.values()):
         raise r.fail("run.clock", "'sim' needs a device with role = 'ground_truth' (the simulator's clock)")
 
-    pl = r.table(raw, "planner", "", required=False)
-    r.no_extra(pl, {"suppression_radius", "alternatives", "alternative_spacing"}, "planner")
-    planner = PlannerConfig(
-        suppression_radius=r.get(pl, "suppression_radius", "planner", float, 0.02, positive=True),
-        alternatives=r.get(pl, "alternatives", "planner", int, 3, positive=True),
-        alternative_spacing=r.get(pl, "alternative_spacing", "planner", float, 0.03, positive=True),
-    )
-    pe = r.table(raw, "perception", "", required=False)
-    r.no_extra(pe, {"heightmap_resolution", "max_proposals", "proposal_spacing_px", "empty_cells"}, "perception")
-    perception = PerceptionConfig(
-        heightmap_resolution=r.get(pe, "heightmap_resolution", "perception", float, 0.002, positive=True),
-        max_proposals=r.get(pe, "max_proposals", "perception", int, 100, positive=True),
-        proposal_spacing_px=r.get(pe, "proposal_spacing_px", "perception", int, 12, positive=True),
-        empty_cells=r.get(pe, "empty_cells", "perception", int, 150, positive=True),
-    )
+    planner = _settings(r, raw, "planner", PlannerConfig)
+    perception = _settings(r, raw, "perception", PerceptionConfig)
 
     sections = {}
     for sec, spec in backend_sections.items():
@@ -254,6 +249,18 @@ def parse_deployment(raw: dict[str, Any], path: Path) -> Deployment:
 
     return Deployment(path, name, description, run, safety, locations, present_point, tuple(rec_cams), devices,
                       planner, perception, sections, raw)
+
+
+def _settings(r: _Reader, raw: dict, section: str, cls: type) -> Any:
+    """An optional section of positive numbers, one key per field of `cls` (with its default)."""
+    table = r.table(raw, section, "", required=False)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    r.no_extra(table, set(fields), section)
+    values = {}
+    for name, f in fields.items():
+        kind = float if f.type in (float, "float") else int
+        values[name] = r.get(table, name, section, kind, f.default, positive=True)
+    return cls(**values)
 
 
 def _devices(r: _Reader, raw: dict) -> dict[str, DeviceConfig]:

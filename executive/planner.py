@@ -1,10 +1,19 @@
 """The task planner: which proposal to try, which alternatives, where to place.
 
-Policy lives here, not in behaviours (docs/architecture.md). The walking skeleton's
-planner ranks proposals by score, zeroes those within `suppression_radius` of a failed
-attempt of the same primitive, and hands the tree a short list of alternatives at
-least `alternative_spacing` apart to try in quick succession. Every decision carries
-an explanation for the trace. Time comes from the injected clock.
+Policy lives here, not in behaviours (docs/architecture.md). The paper's heuristics,
+each configurable in `[planner]`, all time from the injected clock:
+
+- a proposal's score is scaled by gamma(primitive);
+- suction first: during the first `suction_first_s` (3 minutes) of a task the grasp
+  primitives get gamma `grasp_gamma_early` (0.5);
+- a primitive that failed 2 or 3 times in the last `failure_window_s` (3 minutes) gets
+  gamma 0.5, more than 3 times 0.25 (factors multiply with the suction-first one);
+- after a failed attempt, proposals of the same primitive within `suppression_radius`
+  (2 cm) of it score 0;
+- speed picking: the tree gets up to `alternatives` proposals at least
+  `alternative_spacing` (3 cm) apart, to try in quick succession.
+
+Every decision carries an explanation for the trace (scores, gammas, suppressions).
 """
 from __future__ import annotations
 
@@ -15,6 +24,8 @@ import numpy as np
 
 from executive.clock import Clock
 from executive.config import PlannerConfig
+
+GRASP_PRIMITIVES = ("grasp-down", "flush-grasp")
 
 
 @dataclass(frozen=True)
@@ -34,6 +45,7 @@ class Decision:
     considered: int
     suppressed: int
     explanation: list[dict[str, Any]] = field(default_factory=list)
+    gammas: dict[str, float] = field(default_factory=dict)  # per primitive among the proposals
 
     @property
     def empty(self) -> bool:
@@ -44,6 +56,7 @@ class Planner:
     def __init__(self, config: PlannerConfig, clock: Clock) -> None:
         self.config = config
         self.clock = clock
+        self.started_at = clock.now()
         self.history: list[Attempt] = []  # physical attempts, successes and failures
         self.rejected: list[Attempt] = []  # proposals refused without moving (unsafe approach)
         self._placements: dict[str, int] = {}
@@ -58,31 +71,59 @@ class Planner:
                     return True
         return False
 
+    def start_task(self) -> None:
+        """A new task starts now: the suction-first window opens again."""
+        self.started_at = self.clock.now()
+
+    def recent_failures(self, primitive: str, now: float | None = None) -> int:
+        now = self.clock.now() if now is None else now
+        window = self.config.failure_window_s
+        return sum(1 for a in self.history
+                   if a.primitive == primitive and not a.success and now - a.time <= window)
+
+    def gamma(self, primitive: str, now: float | None = None) -> float:
+        """The weight of a primitive now: suction first, then less of what keeps failing."""
+        c = self.config
+        now = self.clock.now() if now is None else now
+        g = 1.0
+        if primitive in GRASP_PRIMITIVES and now - self.started_at < c.suction_first_s:
+            g *= c.grasp_gamma_early
+        failures = self.recent_failures(primitive, now)
+        if failures > 3:
+            g *= c.gamma_after_more_than_3
+        elif failures >= 2:
+            g *= c.gamma_after_2_failures
+        return g
+
     def decide(self, proposals: Sequence[Any]) -> Decision:
-        """Rank, suppress, and pick alternatives spaced apart."""
+        """Weight by gamma, suppress near failures, pick alternatives spaced apart."""
+        now = self.clock.now()
+        gammas = {prim: self.gamma(prim, now) for prim in sorted({p.primitive for p in proposals})}
         scored = []
         suppressed = 0
         for prop in proposals:
             if self.suppressed(prop):
                 suppressed += 1
                 continue
-            scored.append((float(prop.score), prop))
+            scored.append((float(prop.score) * gammas[prop.primitive], prop))
         scored.sort(key=lambda sp: -sp[0])
-        chosen: list[Any] = []
+        chosen: list[tuple[float, Any]] = []
         for score, prop in scored:
             if score <= 0.0:
                 break
             pos = np.asarray(prop.position, dtype=float)
-            if all(np.linalg.norm(pos - np.asarray(c.position)) >= self.config.alternative_spacing for c in chosen):
-                chosen.append(prop)
+            if all(np.linalg.norm(pos - np.asarray(c.position)) >= self.config.alternative_spacing
+                   for _, c in chosen):
+                chosen.append((score, prop))
             if len(chosen) >= self.config.alternatives:
                 break
         explanation = [
-            {"primitive": c.primitive, "score": round(float(c.score), 4),
-             "position": [round(float(v), 4) for v in c.position]}
-            for c in chosen
+            {"primitive": c.primitive, "score": round(float(c.score), 4), "gamma": round(gammas[c.primitive], 4),
+             "weighted": round(w, 4), "position": [round(float(v), 4) for v in c.position]}
+            for w, c in chosen
         ]
-        return Decision(chosen, len(proposals), suppressed, explanation)
+        return Decision([c for _, c in chosen], len(proposals), suppressed, explanation,
+                        {k: round(v, 4) for k, v in gammas.items()})
 
     def record(self, proposal: Any, success: bool, reason: str = "") -> Attempt:
         """The outcome of a physical attempt: it feeds suppression (and the primitive's history)."""

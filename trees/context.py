@@ -21,7 +21,9 @@ class ClockLike(Protocol):
 
 
 class PlannerLike(Protocol):
-    def decide(self, proposals: Sequence[Any]) -> Any: ...
+    def decide(self, proposals: Sequence[Any]) -> Any:
+        """-> an object with alternatives, considered, suppressed, explanation, gammas (executive.planner.Decision)."""
+        ...
 
     def record(self, proposal: Any, success: bool, reason: str = "") -> Any: ...
 

@@ -83,3 +83,12 @@ def test_cli_bad_deployment_exits_2_with_one_line_and_starts_nothing(tmp_path):
     assert lines == [f"pickfirst: {path}: devices.arm.backend: unknown backend 'warp' for role 'arm' "
                      f"(expected one of: sim)"]
     assert not runs.exists()
+
+
+def test_planner_heuristics_are_configurable_and_checked(tmp_path):
+    dep = load_deployment(write(tmp_path, edit("[planner]", "[planner]\ngamma_after_more_than_3 = 0.1")))
+    assert dep.planner.gamma_after_more_than_3 == 0.1 and dep.planner.suction_first_s == 180.0
+    with pytest.raises(ConfigError, match=r"planner.suction_first_s: expected a number, got 'soon'"):
+        load_deployment(write(tmp_path, edit("[planner]", '[planner]\nsuction_first_s = "soon"')))
+    with pytest.raises(ConfigError, match=r"planner.alternatives: expected an integer"):
+        load_deployment(write(tmp_path, edit("alternatives = 3", "alternatives = 2.5")))

@@ -29,7 +29,8 @@ def test_best_first_and_alternatives_at_least_spacing_apart():
     pos = [np.array(p.position) for p in d.alternatives]
     assert all(np.linalg.norm(a - b) >= 0.03 for i, a in enumerate(pos) for b in pos[i + 1:])
     assert d.considered == 5 and d.suppressed == 0
-    assert d.explanation[0] == {"primitive": "suction-down", "score": 0.95, "position": [0.01, 0.0, 0.0]}
+    assert d.explanation[0] == {"primitive": "suction-down", "score": 0.95, "gamma": 1.0, "weighted": 0.95,
+                                "position": [0.01, 0.0, 0.0]}
 
 
 def test_failed_spot_is_suppressed_for_that_primitive_only():
@@ -69,3 +70,41 @@ def test_bins_fill_evenly_and_spots_cycle():
     assert all(abs(x) < 0.3 and abs(y) < 0.2 for x, y, _ in spots)
     with pytest.raises(ValueError):
         pl.choose_bin([])
+
+
+def test_suction_first_then_grasps_at_full_weight():
+    clock = ManualClock()
+    pl = Planner(PlannerConfig(), clock)
+    suction, grasp = Prop((0.0, 0, 0), 0.6), Prop((0.1, 0, 0), 0.9, "grasp-down")
+    assert pl.gamma("grasp-down") == 0.5 and pl.gamma("flush-grasp") == 0.5 and pl.gamma("suction-down") == 1.0
+    assert pl.decide([grasp, suction]).alternatives[0] is suction  # 0.9 * 0.5 < 0.6
+    clock.advance(180.0)
+    assert pl.gamma("grasp-down") == 1.0
+    d = pl.decide([grasp, suction])
+    assert d.alternatives[0] is grasp and d.gammas == {"grasp-down": 1.0, "suction-down": 1.0}
+
+
+def test_a_failing_primitive_loses_weight_within_the_window():
+    clock = ManualClock()
+    pl = Planner(PlannerConfig(), clock)
+    spots = [Prop((0.1 * i, 0, 0), 0.5) for i in range(5)]
+    gammas = []
+    for spot in spots:
+        gammas.append(pl.gamma("suction-down"))
+        pl.record(spot, False, "no seal")
+        clock.advance(10.0)
+    gammas.append(pl.gamma("suction-down"))
+    assert gammas == [1.0, 1.0, 0.5, 0.5, 0.25, 0.25]  # 0, 1 failures; 2, 3; more than 3
+    assert pl.gamma("suction-side") == 1.0
+    clock.advance(180.0)  # the failures age out of the 3-minute window
+    assert pl.recent_failures("suction-down") == 0 and pl.gamma("suction-down") == 1.0
+
+
+def test_gammas_multiply_and_come_from_the_config():
+    clock = ManualClock()
+    pl = Planner(PlannerConfig(grasp_gamma_early=0.8, gamma_after_2_failures=0.6), clock)
+    for i in range(2):
+        pl.record(Prop((0.1 * i, 0, 0), 0.5, "grasp-down"), False)
+    assert pl.gamma("grasp-down") == pytest.approx(0.8 * 0.6)
+    pl.record(Prop((0.5, 0, 0), 0.5, "grasp-down"), True)  # successes don't count as failures
+    assert pl.recent_failures("grasp-down") == 2
