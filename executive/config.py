@@ -20,11 +20,13 @@ from typing import Any
 from hal import registry
 from hal.interfaces import ROLES
 from hal.registry import REQUIRED, LocationInfo, Option
+from hal.faults import ERRORS as FAULT_ERRORS
+from hal.faults import FaultSpec
 from hal.safety import SafetyEnvelope, WorkspaceBox
 
 DEFAULT_DEPLOYMENT = Path(__file__).resolve().parents[1] / "deployments" / "sim.toml"
 
-TOP_LEVEL = {"deployment", "run", "safety", "locations", "recognition", "devices", "planner", "perception"}
+TOP_LEVEL = {"deployment", "run", "safety", "locations", "recognition", "devices", "planner", "perception", "faults"}
 
 
 class ConfigError(Exception):
@@ -86,6 +88,7 @@ class Deployment:
     planner: PlannerConfig
     perception: PerceptionConfig
     sections: dict[str, dict[str, Any]] = field(default_factory=dict)  # backend-owned sections, e.g. [sim]
+    faults: tuple[FaultSpec, ...] = ()  # injected device faults, to rehearse recovery
     raw: dict[str, Any] = field(default_factory=dict)
 
 
@@ -247,8 +250,37 @@ def parse_deployment(raw: dict[str, Any], path: Path) -> Deployment:
         sections[sec] = r.options(table, spec, sec)
     sections["recognition"] = {"present_point": present_point}
 
+    faults = _faults(r, raw, devices)
     return Deployment(path, name, description, run, safety, locations, present_point, tuple(rec_cams), devices,
-                      planner, perception, sections, raw)
+                      planner, perception, sections, faults, raw)
+
+
+def _faults(r: _Reader, raw: dict, devices: dict[str, DeviceConfig]) -> tuple[FaultSpec, ...]:
+    """`[[faults]]` tables: device, operation, error, every, at, times."""
+    entries = r.get(raw, "faults", "", list, [])
+    out = []
+    for i, entry in enumerate(entries):
+        prefix = f"faults[{i}]"
+        if not isinstance(entry, dict):
+            raise r.fail(prefix, f"expected a table with device, operation, error; got {entry!r}")
+        r.no_extra(entry, {"device", "operation", "error", "every", "at", "times"}, prefix)
+        device = r.get(entry, "device", prefix, str)
+        if device not in devices:
+            raise r.fail(f"{prefix}.device", f"names device {device!r}, which is not declared under [devices]")
+        operation = r.get(entry, "operation", prefix, str)
+        role_cls = ROLES[devices[device].role]
+        if operation.startswith("_") or not callable(getattr(role_cls, operation, None)):
+            raise r.fail(f"{prefix}.operation", f"{role_cls.__name__} has no operation {operation!r}")
+        error = r.get(entry, "error", prefix, str, choices=tuple(FAULT_ERRORS))
+        every = r.get(entry, "every", prefix, int, 0)
+        at = r.get(entry, "at", prefix, list, [])
+        if every < 0 or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in at):
+            raise r.fail(prefix, "expected every >= 0 and at = [call numbers from 1]")
+        if every == 0 and not at:
+            raise r.fail(prefix, "expected every = N or at = [...]: when to fail")
+        times = r.get(entry, "times", prefix, int, None, positive=True)
+        out.append(FaultSpec(device, operation, error, every, tuple(at), times))
+    return tuple(out)
 
 
 def _settings(r: _Reader, raw: dict, section: str, cls: type) -> Any:

@@ -2,11 +2,14 @@
 
 A behaviour declares the blackboard keys it reads and writes (in the `/task`
 namespace), receives the `TaskContext` in `setup(task=...)`, and implements `step()`.
-A HAL error during `step()` is a FAILURE with the error as feedback, and an event in
-the trace: the tree decides what to do about it, the behaviour never swallows it silently.
+A HAL error during `step()` is a FAILURE with the error as feedback, an event in the
+trace, and a `fault` record on the blackboard for the recovery subtrees
+(`trees/recovery.py`): the tree decides what to do about it, the behaviour never
+swallows it silently.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import ClassVar
 
 import py_trees
@@ -16,6 +19,17 @@ from hal.errors import HalError
 from trees.context import TaskContext
 
 NAMESPACE = "/task"
+
+
+@dataclass(frozen=True)
+class DeviceFaultRecord:
+    """A device error a behaviour met, for the recovery subtrees to handle."""
+
+    device: str
+    operation: str
+    error: str  # the HalError class name
+    detail: str
+    node: str  # the behaviour that met it
 
 
 def clear_task_blackboard() -> None:
@@ -37,6 +51,8 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
             self.bb.register_key(key=key, access=Access.READ)
         for key in self.WRITES:
             self.bb.register_key(key=key, access=Access.WRITE)
+        if "fault" not in self.WRITES:
+            self.bb.register_key(key="fault", access=Access.WRITE)
         self.task: TaskContext | None = None
 
     def setup(self, **kwargs) -> None:
@@ -51,6 +67,7 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
             return self.step()
         except HalError as exc:
             self.feedback_message = f"device error: {exc}"
+            self.bb.fault = DeviceFaultRecord(exc.device, exc.operation, type(exc).__name__, exc.detail, self.name)
             self.task.emit("fault", node=self.name, device=exc.device, operation=exc.operation,
                            error=type(exc).__name__, detail=exc.detail)
             return Status.FAILURE

@@ -6,6 +6,7 @@ clock are typed as protocols: trees depend on their shape, not on the executive.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol, Sequence
 
@@ -65,6 +66,7 @@ class TaskContext:
     masses: dict[str, float] = field(default_factory=dict)  # catalog weights, kg
     started_at: float = 0.0
     emit: Callable[..., None] = lambda kind, **data: None  # events for the trace
+    sleep: Callable[[float], None] = time.sleep  # waits (recovery backoff); tests pass a fake
 
     def elapsed(self) -> float:
         return self.clock.now() - self.started_at

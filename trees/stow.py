@@ -3,7 +3,7 @@
     stow (selector)
     ├── source empty?          done: SUCCESS ends the task
     ├── budget spent?          done: SUCCESS ends the task
-    └── attempt succeeded? keep going (SuccessIsRunning)
+    ├── attempt succeeded? keep going (SuccessIsRunning)
         └── attempt (sequence, memory)
             ├── capture source
             ├── propose suction    (sets source_empty when nothing is left)
@@ -13,10 +13,12 @@
             ├── present to cameras
             ├── recognize          (product images + weight delta)
             └── place in storage
+    └── recovered? keep going (SuccessIsRunning)
+        └── recover            (trees/recovery.py: device faults)
 
 One tick is one attempt. The root returns SUCCESS when the task is finished, RUNNING
-after a successful attempt (the task goes on) and FAILURE after a failed one (the
-runner ticks again; the planner remembers the failure).
+after a successful attempt or a recovered fault (the task goes on) and FAILURE after a
+failed attempt (the runner ticks again; the planner remembers the failure).
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ from trees.perceive import CaptureSource, ProposeSuction
 from trees.pick import Lift, SelectProposal, SuctionPick
 from trees.place import PlaceInStorage
 from trees.recognize import PresentToCameras, Recognize
+from trees.recovery import create_recovery_tree
 
 
 def create_stow_tree() -> py_trees.behaviour.Behaviour:
@@ -44,4 +47,5 @@ def create_stow_tree() -> py_trees.behaviour.Behaviour:
         SourceEmpty("source empty?"),
         BudgetSpent("budget spent?"),
         py_trees.decorators.SuccessIsRunning("keep going", attempt),
+        py_trees.decorators.SuccessIsRunning("recovered", create_recovery_tree()),
     ])

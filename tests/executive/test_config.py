@@ -92,3 +92,21 @@ def test_planner_heuristics_are_configurable_and_checked(tmp_path):
         load_deployment(write(tmp_path, edit("[planner]", '[planner]\nsuction_first_s = "soon"')))
     with pytest.raises(ConfigError, match=r"planner.alternatives: expected an integer"):
         load_deployment(write(tmp_path, edit("alternatives = 3", "alternatives = 2.5")))
+
+
+def test_faults_are_declared_per_device_and_checked(tmp_path):
+    faults = ('\n[[faults]]\ndevice = "tote_cam_0"\noperation = "capture"\nerror = "disconnected"\nevery = 10\n'
+              '\n[[faults]]\ndevice = "arm"\noperation = "guarded_move"\nerror = "fault"\nat = [3]\n')
+    dep = load_deployment(write(tmp_path, SIM + faults))
+    assert [(f.device, f.operation, f.error, f.every, f.at) for f in dep.faults] == [
+        ("tote_cam_0", "capture", "disconnected", 10, ()), ("arm", "guarded_move", "fault", 0, (3,))]
+    bad = [
+        (faults.replace('"capture"', '"teleport"'), "faults[0].operation", "RGBDCamera has no operation 'teleport'"),
+        (faults.replace('"disconnected"', '"melt"'), "faults[0].error", "expected one of"),
+        (faults.replace('device = "arm"', 'device = "robot"'), "faults[1].device", "not declared"),
+        (faults.replace("every = 10\n", ""), "faults[0]", "expected every = N or at = [...]"),
+    ]
+    for text, key, expected in bad:
+        with pytest.raises(ConfigError) as info:
+            load_deployment(write(tmp_path, SIM + text))
+        assert info.value.key == key and expected in info.value.expected

@@ -1,0 +1,115 @@
+"""What is where: the paper's state tracker, checked against the scales.
+
+Each location holds a list of item names. The tree reports what it did (`move`,
+`add`, `remove`, `touch`); every change records the scale deltas it expects, and
+`check` compares them with what the scales measured, so a drop, a double pick or a
+mis-recognition shows up as a discrepancy rather than a silent wrong inventory.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+UNKNOWN = "unknown"
+
+
+@dataclass(frozen=True)
+class Change:
+    op: str  # "add", "remove", "move", "touch"
+    item: str
+    source: str | None
+    target: str | None
+    time: float
+
+
+@dataclass(frozen=True)
+class Discrepancy:
+    location: str
+    expected_kg: float
+    measured_kg: float
+    change: Change
+
+    @property
+    def error_kg(self) -> float:
+        return self.measured_kg - self.expected_kg
+
+
+@dataclass
+class StateTracker:
+    contents: dict[str, list[str]]
+    masses: dict[str, float] = field(default_factory=dict)  # catalog weights, kg
+    tolerance_kg: float = 0.01
+    log: list[Change] = field(default_factory=list)
+    discrepancies: list[Discrepancy] = field(default_factory=list)
+    touched: set[str] = field(default_factory=set)  # locations whose contents may have shifted
+
+    @classmethod
+    def for_locations(cls, locations, initial: dict[str, list[str]] | None = None,
+                      masses: dict[str, float] | None = None) -> "StateTracker":
+        contents = {name: list((initial or {}).get(name, [])) for name in locations}
+        return cls(contents, dict(masses or {}))
+
+    def _location(self, name: str) -> list[str]:
+        if name not in self.contents:
+            raise KeyError(f"unknown location {name!r}; locations are {sorted(self.contents)}")
+        return self.contents[name]
+
+    def where(self, item: str) -> str | None:
+        for loc, items in self.contents.items():
+            if item in items:
+                return loc
+        return None
+
+    def add(self, location: str, item: str, time: float = 0.0) -> Change:
+        self._location(location).append(item)
+        return self._logged(Change("add", item, None, location, time))
+
+    def remove(self, location: str, item: str, time: float = 0.0) -> Change:
+        items = self._location(location)
+        if item in items:
+            items.remove(item)
+        elif UNKNOWN in items:
+            items.remove(UNKNOWN)
+        else:
+            raise KeyError(f"{item!r} is not in {location!r} (it holds {items})")
+        return self._logged(Change("remove", item, location, None, time))
+
+    def move(self, item: str, source: str, target: str, time: float = 0.0) -> Change:
+        """`item` left `source` for `target`. An item the tracker did not know in the
+        source (a novel object of a stow) is taken as one of its unknowns if it has any."""
+        items = self._location(source)
+        if item in items:
+            items.remove(item)
+        elif UNKNOWN in items:
+            items.remove(UNKNOWN)
+        self._location(target).append(item)
+        return self._logged(Change("move", item, source, target, time))
+
+    def touch(self, location: str, time: float = 0.0) -> Change:
+        """Something in `location` may have moved (a failed grasp pushed it)."""
+        self._location(location)
+        self.touched.add(location)
+        return self._logged(Change("touch", "", location, location, time))
+
+    def _logged(self, change: Change) -> Change:
+        self.log.append(change)
+        return change
+
+    def check(self, change: Change, measured: dict[str, float]) -> list[Discrepancy]:
+        """Compare the scale deltas (kg, per location) measured over `change` with its expectation."""
+        mass = self.masses.get(change.item)
+        if mass is None or change.op == "touch":
+            return []
+        expected = {}
+        if change.source is not None:
+            expected[change.source] = -mass
+        if change.target is not None:
+            expected[change.target] = expected.get(change.target, 0.0) + mass
+        found = []
+        for loc, exp in expected.items():
+            if loc in measured and abs(measured[loc] - exp) > self.tolerance_kg:
+                found.append(Discrepancy(loc, exp, measured[loc], change))
+        self.discrepancies.extend(found)
+        return found
+
+    def snapshot(self) -> dict[str, list[str]]:
+        return {loc: sorted(items) for loc, items in self.contents.items()}

@@ -1,0 +1,75 @@
+"""Fault injection: make a device fail on schedule, to rehearse recovery in sim.
+
+A deployment lists faults as `[[faults]]` tables (device, operation, error, every /
+at, times). `inject` wraps the device's single choke point (`Device._call`) so the
+chosen operation raises the chosen HAL error inside the device's own fault handling:
+the device goes to FAULT exactly as if the hardware had failed, and stays there until
+`recover()`. Nothing about the device's type changes, so the cell and the tree treat
+it as any other.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from hal.errors import DeviceDisconnected, DeviceFault, DeviceTimeout, HalError, ProtocolError
+from hal.interfaces import Device
+
+ERRORS: dict[str, type[HalError]] = {
+    "timeout": DeviceTimeout,
+    "disconnected": DeviceDisconnected,
+    "fault": DeviceFault,
+    "protocol": ProtocolError,
+}
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    device: str
+    operation: str  # a public operation: "capture", "move_to", "guarded_move", "reading", "on", ...
+    error: str  # a key of ERRORS
+    every: int = 0  # fail every N-th call of the operation (0: only the calls in `at`)
+    at: tuple[int, ...] = ()  # fail these calls (1-based)
+    times: int | None = None  # at most this many injected failures
+
+    def __post_init__(self) -> None:
+        if self.error not in ERRORS:
+            raise ValueError(f"unknown fault error {self.error!r}; expected one of {', '.join(ERRORS)}")
+        if self.every < 0 or any(n < 1 for n in self.at):
+            raise ValueError("every must be >= 0 and at lists call numbers from 1")
+
+    def fires(self, call: int, injected: int) -> bool:
+        if self.times is not None and injected >= self.times:
+            return False
+        return call in self.at or (self.every > 0 and call % self.every == 0)
+
+
+@dataclass
+class FaultRecord:
+    spec: FaultSpec
+    calls: int = 0
+    injected: int = 0
+    log: list[int] = field(default_factory=list)  # call numbers that failed
+
+
+def inject(device: Device, spec: FaultSpec) -> FaultRecord:
+    """Make `device` fail as `spec` says; returns the live counters."""
+    record = FaultRecord(spec)
+    original: Callable[..., Any] = device._call
+
+    def failing_call(operation: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+        if operation != spec.operation:
+            return original(operation, fn, *args, **kwargs)
+        record.calls += 1
+        if not spec.fires(record.calls, record.injected):
+            return original(operation, fn, *args, **kwargs)
+        record.injected += 1
+        record.log.append(record.calls)
+
+        def fail(*_a: Any, **_k: Any) -> Any:
+            raise ERRORS[spec.error](device.name, operation, f"injected {spec.error} (call {record.calls})")
+
+        return original(operation, fail)
+
+    device._call = failing_call  # type: ignore[method-assign]
+    return record

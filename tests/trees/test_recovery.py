@@ -1,0 +1,78 @@
+"""Recovery subtrees against a scripted HAL with injected faults."""
+import py_trees
+import pytest
+from py_trees.common import Status
+
+from hal.errors import DeviceDisconnected
+from hal.faults import FaultSpec, inject
+from hal.interfaces import LifecycleState
+from hal.types import Pose
+from trees.base import TaskBehaviour
+from trees.recovery import create_recovery_tree
+
+
+@pytest.fixture(autouse=True)
+def fresh_blackboard():
+    py_trees.blackboard.Blackboard.clear()
+    yield
+    py_trees.blackboard.Blackboard.clear()
+
+
+class MoveArm(TaskBehaviour):
+    def step(self):
+        self.task.cell.arm.move_to(Pose((0.1, 0.0, 0.3), (1.0, 0.0, 0.0, 0.0)))
+        return Status.SUCCESS
+
+
+def tick(root, task):
+    tree = py_trees.trees.BehaviourTree(root)
+    tree.setup(task=task)
+    tree.tick()
+    return tree.root.status
+
+
+def test_arm_fault_is_recovered_homed_and_the_held_object_put_back(scripted):
+    task, events = scripted(good_spots=[(0.6, 0.0)])
+    sleeps = []
+    task.sleep = sleeps.append
+    arm, suction = task.cell.arm, task.cell.suction
+    suction.on()  # holding something at home
+    inject(arm, FaultSpec("arm", "move_to", "fault", at=(1,)))
+    root = py_trees.composites.Selector("root", memory=False, children=[MoveArm("move"), create_recovery_tree()])
+    assert tick(root, task) is Status.SUCCESS  # the move failed, the recovery succeeded
+    assert arm.state is LifecycleState.ACTIVE
+    assert [k for k, _ in events] == ["fault", "put_back", "recovery"]
+    fault = events[0][1]
+    assert fault["device"] == "arm" and fault["error"] == "DeviceFault"
+    assert events[2][1]["ok"] and events[2][1]["tries"] == 1
+    assert arm.at.position == (0.6, 0.0, 0.55)  # home
+    moves = [pos for kind, pos in arm.log if kind == "move_to"]
+    assert (0.0, 0.0, 0.35) in moves  # over the source's centre, where the object was let go
+    assert suction.calls[-1] == "off" and len(sleeps) == 1
+    assert py_trees.blackboard.Blackboard.get("/task/fault") is None
+
+
+def test_a_device_that_stays_down_fails_after_backoff(scripted):
+    task, events = scripted()
+    sleeps = []
+    task.sleep = sleeps.append
+    suction = task.cell.suction
+    suction._state = LifecycleState.FAULT
+
+    def refuse():
+        raise DeviceDisconnected("suction", "configure", "no answer")
+
+    suction._on_configure = refuse
+    writer = py_trees.blackboard.Client(name="test")
+    writer.register_key(key="/task/fault", access=py_trees.common.Access.WRITE)
+    from trees.base import DeviceFaultRecord
+    writer.set("/task/fault", DeviceFaultRecord("suction", "on", "DeviceDisconnected", "gone", "pick"))
+    assert tick(create_recovery_tree(), task) is Status.FAILURE
+    assert len(sleeps) == 3 and sleeps == sorted(sleeps)  # growing backoff
+    assert events[-1][0] == "recovery" and not events[-1][1]["ok"] and events[-1][1]["tries"] == 3
+
+
+def test_no_fault_means_nothing_to_recover(scripted):
+    task, events = scripted()
+    assert tick(create_recovery_tree(), task) is Status.FAILURE
+    assert events == []

@@ -1,0 +1,92 @@
+"""Recovery subtrees: what the cell does after a device fault, so a run never stalls.
+
+    recover (selector)
+    └── device fault (sequence)
+        ├── a device faulted?          the blackboard's `fault` record
+        └── recover device             close + configure + activate with backoff;
+                                       an arm goes home, and whatever it still holds
+                                       is put back into the source bin
+
+The stow tree runs this after a failed attempt. A recovered device makes the tick
+RUNNING (the task goes on; the next tick retries the cycle); no fault, or a device
+that stays down after every try, leaves the failure to the runner.
+"""
+from __future__ import annotations
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+
+from hal.errors import HalError
+from hal.interfaces import Arm, LifecycleState
+from trees.base import TaskBehaviour
+from trees.motion import above
+
+BACKOFF_S = (0.05, 0.2, 0.8)  # waits before each reconnect attempt
+
+
+class DeviceFaulted(TaskBehaviour):
+    """SUCCESS when a behaviour has reported a device fault this cycle."""
+
+    READS = ("fault",)
+
+    def step(self) -> Status:
+        fault = self.read("fault")
+        if fault is None:
+            return Status.FAILURE
+        self.feedback_message = f"{fault.device}: {fault.error} in {fault.operation}"
+        return Status.SUCCESS
+
+
+class RecoverDevice(TaskBehaviour):
+    """Reconnect the faulted device with backoff; home the arm and put back what it holds."""
+
+    WRITES = ("fault",)
+
+    def step(self) -> Status:
+        fault = self.read("fault")
+        device = self.task.cell.devices.get(fault.device)
+        if device is None:
+            self.feedback_message = f"fault names no device of the cell: {fault.device}"
+            self.bb.fault = None
+            return Status.FAILURE
+        tries = 0
+        last_error = ""
+        for wait in BACKOFF_S:
+            tries += 1
+            self.task.sleep(wait)
+            try:
+                if device.state is not LifecycleState.ACTIVE:
+                    device.recover()
+                if isinstance(device, Arm):
+                    self._home_and_put_back(device)
+                break
+            except HalError as exc:
+                last_error = str(exc)
+        else:
+            self.task.emit("recovery", device=device.name, ok=False, tries=tries, error=last_error)
+            self.feedback_message = f"{device.name} still down after {tries} tries: {last_error}"
+            return Status.FAILURE
+        self.bb.fault = None
+        self.task.emit("recovery", device=device.name, ok=True, tries=tries, after=fault.error)
+        self.feedback_message = f"{device.name} recovered after {tries} {'try' if tries == 1 else 'tries'}"
+        return Status.SUCCESS
+
+    def _home_and_put_back(self, arm: Arm) -> None:
+        cell, motion = self.task.cell, self.task.motion
+        arm.move_to(above(arm.pose().xyz, motion.safe_z))
+        suction = cell.suction
+        if suction.reading().sealed:  # still holding: back where it came from, then start over
+            source = cell.locations[cell.source()]
+            arm.move_to(above(np.asarray(source.center, dtype=float), motion.safe_z))
+            suction.release()
+            self.task.emit("put_back", location=source.name, reason="arm fault")
+        arm.home()
+
+
+def create_recovery_tree() -> py_trees.behaviour.Behaviour:
+    device = py_trees.composites.Sequence("device fault", memory=True, children=[
+        DeviceFaulted("a device faulted?"),
+        RecoverDevice("recover device"),
+    ])
+    return py_trees.composites.Selector("recover", memory=False, children=[device])
