@@ -71,6 +71,7 @@ class PerceptionConfig:
     heightmap_resolution: float = 0.002
     max_proposals: int = 100  # per view: enough to cover every object, so suppression leaves alternatives
     proposal_spacing_px: int = 12  # non-maximum suppression radius, pixels
+    lip_margin_px: int = 6  # suction spots at least this far inside an object's image outline
     empty_cells: int = 150  # fewer foreground heightmap cells than this: the source is empty
 
 

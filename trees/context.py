@@ -42,6 +42,7 @@ class PerceptionSettings:
     heightmap_resolution: float = 0.002
     max_proposals: int = 100
     proposal_spacing_px: int = 12
+    lip_margin_px: int = 6
     empty_cells: int = 150
 
 

@@ -1,6 +1,7 @@
 """Perceive the source bin: capture its cameras, fuse a heightmap, propose suction points."""
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from py_trees.common import Status
 
@@ -90,7 +91,11 @@ class ProposeSuction(TaskBehaviour):
             return Status.FAILURE
         proposals = []
         for i, view in enumerate(views):
-            smap = suction_affordance(view, foreground=object_mask(view, inner))
+            mask = object_mask(view, inner)
+            if settings.lip_margin_px > 0:  # keep the cup's lip on the object: no spot at its very edge
+                k = 2 * settings.lip_margin_px + 1
+                mask = cv2.erode(mask.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
+            smap = suction_affordance(view, foreground=mask)
             proposals.extend(suction_proposals(smap, max_proposals=settings.max_proposals,
                                                min_distance_px=settings.proposal_spacing_px, bounds=inner,
                                                peaks_only=False,

@@ -7,8 +7,10 @@ from pathlib import Path
 import pytest
 
 from executive.config import DEFAULT_DEPLOYMENT, ConfigError, load_deployment
+from hal import registry
 
 SIM = DEFAULT_DEPLOYMENT.read_text()
+ARM_BACKENDS = ", ".join(registry.available("arm"))
 
 
 def write(tmp_path: Path, text: str) -> Path:
@@ -35,7 +37,7 @@ def test_default_deployment_loads():
 
 @pytest.mark.parametrize("text, key, expected", [
     (edit('[devices.arm]\nrole = "arm"\nbackend = "sim"', '[devices.arm]\nrole = "arm"\nbackend = "abb9"'),
-     "devices.arm.backend", "unknown backend 'abb9' for role 'arm' (expected one of: sim)"),
+     "devices.arm.backend", f"unknown backend 'abb9' for role 'arm' (expected one of: {ARM_BACKENDS})"),
     (edit('camera = "tote-0"\n', ''), "devices.tote_cam_0.camera", "missing; expected a string"),
     (edit('objects = 10', 'objects = "ten"'), "sim.objects", "expected an integer, got 'ten'"),
     (edit('max_speed = 1.0 ', 'max_speed = -1.0 '), "safety.max_speed", "expected a positive number"),
@@ -81,7 +83,7 @@ def test_cli_bad_deployment_exits_2_with_one_line_and_starts_nothing(tmp_path):
     assert proc.returncode == 2
     lines = [l for l in proc.stderr.splitlines() if l.strip()]
     assert lines == [f"pickfirst: {path}: devices.arm.backend: unknown backend 'warp' for role 'arm' "
-                     f"(expected one of: sim)"]
+                     f"(expected one of: {ARM_BACKENDS})"]
     assert not runs.exists()
 
 
