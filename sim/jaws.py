@@ -1,0 +1,136 @@
+"""A floating parallel-jaw gripper that grasps by physics (friction, finger gap).
+
+Unlike the suction tool, which carries a sealed object rigidly, the jaws hold an object
+only through contact forces: two prismatic fingers squeeze with a bounded force, and
+the palm is moved by a fixed constraint of bounded force towards the commanded pose,
+so a grasp that slips, or an object too heavy for the friction, falls out as it would.
+
+Geometry (tool frame, +z = approach direction, fingers slide along +-y):
+the tool centre point is between the finger tips; each finger is `FINGER_SIZE`
+(x length along the jaw, y thickness, z height) and opens to `max_width` between the
+inner faces.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.pb import p
+
+FINGER_SIZE = (0.06, 0.012, 0.036)  # 6 x 3.6 cm fingers, as the paper's baseline assumes
+PALM_SIZE = (0.06, 0.16, 0.02)
+
+
+@dataclass(frozen=True)
+class JawReading:
+    width: float  # metres between the inner finger faces
+    object_detected: bool  # the fingers stopped before closing fully
+
+
+class JawGripper:
+    def __init__(self, client: int, time_step: float, max_width: float = 0.11, finger_force: float = 60.0,
+                 palm_force: float = 800.0, friction: float = 1.0,
+                 start: tuple[float, float, float] = (0.6, 0.3, 0.6)) -> None:
+        self.client = client
+        self.time_step = time_step
+        self.max_width = max_width
+        self.finger_force = finger_force
+        self.palm_force = palm_force
+        self.closed_below = 0.004  # metres: fingers closer than this hold nothing
+        fx, fy, fz = FINGER_SIZE
+        px, py, pz = PALM_SIZE
+        palm_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[px / 2, py / 2, pz / 2],
+                                          collisionFramePosition=[0, 0, -fz - pz / 2], physicsClientId=client)
+        palm_vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[px / 2, py / 2, pz / 2],
+                                       visualFramePosition=[0, 0, -fz - pz / 2], rgbaColor=[0.25, 0.25, 0.3, 1],
+                                       physicsClientId=client)
+        f_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[fx / 2, fy / 2, fz / 2], physicsClientId=client)
+        f_vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[fx / 2, fy / 2, fz / 2], rgbaColor=[0.6, 0.6, 0.65, 1],
+                                    physicsClientId=client)
+        down = p.getQuaternionFromEuler([np.pi, 0, 0])
+        # finger joints slide along the tool y axis; joint value = that finger's offset from the centre line
+        self.body = p.createMultiBody(
+            baseMass=1.0, baseCollisionShapeIndex=palm_col, baseVisualShapeIndex=palm_vis,
+            basePosition=start, baseOrientation=down,
+            linkMasses=[0.1, 0.1], linkCollisionShapeIndices=[f_col, f_col], linkVisualShapeIndices=[f_vis, f_vis],
+            linkPositions=[[0, 0, -fz / 2], [0, 0, -fz / 2]], linkOrientations=[[0, 0, 0, 1], [0, 0, 0, 1]],
+            linkInertialFramePositions=[[0, 0, 0], [0, 0, 0]], linkInertialFrameOrientations=[[0, 0, 0, 1]] * 2,
+            linkParentIndices=[0, 0], linkJointTypes=[p.JOINT_PRISMATIC, p.JOINT_PRISMATIC],
+            linkJointAxis=[[0, 1, 0], [0, -1, 0]], physicsClientId=client,
+        )
+        for link in (-1, 0, 1):
+            p.changeDynamics(self.body, link, lateralFriction=friction, physicsClientId=client)
+        for j in (0, 1):
+            p.changeDynamics(self.body, j, jointLowerLimit=0.0, jointUpperLimit=max_width / 2 + fy / 2,
+                             physicsClientId=client)
+        self.constraint = p.createConstraint(self.body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], start,
+                                             childFrameOrientation=down, physicsClientId=client)
+        self.position = np.asarray(start, dtype=float)
+        self.orientation = np.asarray(down, dtype=float)
+        self._command_fingers(max_width)
+        self.steps = 0
+        self._settle(240)
+
+    # -- fingers --------------------------------------------------------------------
+    def _command_fingers(self, width: float) -> None:
+        offset = np.clip(width, 0.0, self.max_width) / 2 + FINGER_SIZE[1] / 2
+        for j in (0, 1):
+            p.setJointMotorControl2(self.body, j, p.POSITION_CONTROL, targetPosition=float(offset),
+                                    force=self.finger_force, maxVelocity=0.2, physicsClientId=self.client)
+
+    def width(self) -> float:
+        """Distance between the inner finger faces, metres."""
+        offsets = [p.getJointState(self.body, j, physicsClientId=self.client)[0] for j in (0, 1)]
+        return float(sum(offsets) - FINGER_SIZE[1])
+
+    def open(self, width: float | None = None, steps: int = 240) -> JawReading:
+        self._command_fingers(self.max_width if width is None else width)
+        self._settle(steps)
+        return self.reading()
+
+    def close(self, steps: int = 240) -> JawReading:
+        """Close with the finger force until the fingers stop; detected when they stop on something."""
+        self._command_fingers(0.0)
+        self._settle(steps)
+        return self.reading()
+
+    def reading(self) -> JawReading:
+        w = self.width()
+        return JawReading(w, w > self.closed_below)
+
+    def between_fingers(self) -> list[int]:
+        """Bodies touching both fingers: what the jaws hold."""
+        a = {c[2] for c in p.getContactPoints(bodyA=self.body, linkIndexA=0, physicsClientId=self.client)}
+        b = {c[2] for c in p.getContactPoints(bodyA=self.body, linkIndexA=1, physicsClientId=self.client)}
+        return sorted((a & b) - {self.body})
+
+    # -- palm motion ----------------------------------------------------------------
+    def _settle(self, steps: int) -> None:
+        for _ in range(steps):
+            p.stepSimulation(physicsClientId=self.client)
+        self.steps += steps
+
+    def move(self, position, orientation, speed: float, guarded: bool, max_steps: int = 20000) -> tuple[bool, float]:
+        """Drive the palm along a straight line at `speed`; `guarded` stops at the first contact
+        of the palm or fingers with anything. Returns (hit, distance travelled)."""
+        start = self.position.copy()
+        goal = np.asarray(position, dtype=float)
+        q = np.asarray(orientation, dtype=float)
+        dist = float(np.linalg.norm(goal - start))
+        n = int(min(max(np.ceil(dist / max(speed * self.time_step, 1e-6)), 1), max_steps))
+        for i in range(1, n + 1):
+            target = start + (goal - start) * i / n
+            p.changeConstraint(self.constraint, target.tolist(), q.tolist(), maxForce=self.palm_force,
+                               physicsClientId=self.client)
+            p.stepSimulation(physicsClientId=self.client)
+            self.steps += 1
+            self.position, self.orientation = target, q
+            if guarded and p.getContactPoints(bodyA=self.body, physicsClientId=self.client):
+                return True, float(np.linalg.norm(target - start))
+        self._settle(30)  # let the palm catch up with its constraint
+        return False, dist
+
+    def actual_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        pos, orn = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
+        return np.asarray(pos), np.asarray(orn)

@@ -1,0 +1,57 @@
+"""The parallel-jaw gripper holds by friction and finger force, not by decree."""
+import numpy as np
+import pytest
+
+from sim.jaws import FINGER_SIZE, JawGripper
+from sim.pb import p
+
+DOWN = p.getQuaternionFromEuler([np.pi, 0, 0])
+
+
+@pytest.fixture
+def jaws_over_cube(cube_world):
+    def make(mass=0.1, friction=1.0):
+        world = cube_world(mass=mass)
+        p.changeDynamics(world.body_of("cube"), -1, lateralFriction=friction, physicsClientId=world.client)
+        g = JawGripper(world.client, 1 / 240, start=(0.0, 0.0, 0.4))
+        g.open(steps=240)
+        return world, g
+    return make
+
+
+def grasp_and_lift(world, g, x=0.0):
+    g.move((x, 0.0, 0.035), DOWN, 0.3, False)
+    closed = g.close()
+    g.move((x, 0.0, 0.3), DOWN, 0.3, False)
+    return closed
+
+
+def test_fully_open_is_the_max_width(jaws_over_cube):
+    world, g = jaws_over_cube()
+    assert g.reading().width == pytest.approx(g.max_width, abs=0.002)
+
+
+def test_a_centred_grasp_lifts_the_cube_with_the_cube_width_between_the_fingers(jaws_over_cube):
+    world, g = jaws_over_cube()
+    closed = grasp_and_lift(world, g)
+    assert closed.object_detected and closed.width == pytest.approx(0.05, abs=0.004)
+    assert world.position("cube")[2] > 0.2
+    assert g.between_fingers() == [world.body_of("cube")]
+    assert g.reading().object_detected
+
+
+def test_closing_on_nothing_closes_fully(jaws_over_cube):
+    world, g = jaws_over_cube()
+    closed = grasp_and_lift(world, g, x=0.2)  # beside the cube
+    assert not closed.object_detected and closed.width < 0.004
+    assert world.position("cube")[2] < 0.05
+
+
+def test_friction_decides_whether_a_heavy_object_stays(jaws_over_cube):
+    world, g = jaws_over_cube(mass=1.0, friction=1.0)
+    grasp_and_lift(world, g)
+    assert world.position("cube")[2] > 0.2  # 60 N on each side at friction 1.0 holds 1 kg
+    world, g = jaws_over_cube(mass=1.0, friction=0.1)
+    grasp_and_lift(world, g)
+    assert world.position("cube")[2] < 0.05  # at friction 0.1 it slips out on the way up
+    assert g.reading().width < 0.004
