@@ -1,9 +1,14 @@
-"""Deployment -> Cell: instantiate each device from its registered backend."""
+"""Deployment -> Cell: instantiate each device from its registered backend.
+
+Top-level sections that have a hook in `hal.registry.SECTION_HOOKS` run first, before any
+device exists: `[emulation]` starts the protocol emulators on the pybullet cell and
+points the real drivers at them, so the drivers find a controller when they configure.
+"""
 from __future__ import annotations
 
 from typing import Any
 
-from executive.config import Deployment
+from executive.config import ConfigError, Deployment
 from hal import registry
 from hal.cell import Cell, RecognitionStationInfo
 from hal.registry import BackendContext
@@ -18,9 +23,31 @@ def build_cell(deployment: Deployment, overrides: dict[str, Any] | None = None) 
         sections=deployment.sections,
         overrides=dict(overrides or {}),
     )
-    devices = {}
-    for name, dev in deployment.devices.items():
-        cls = registry.lookup(dev.role, dev.backend)
-        devices[name] = cls.from_config(name, dict(dev.options), context)
+    try:
+        option_overrides = _run_section_hooks(deployment, context)
+        devices = {}
+        for name, dev in deployment.devices.items():
+            cls = registry.lookup(dev.role, dev.backend)
+            devices[name] = cls.from_config(name, {**dev.options, **option_overrides.get(name, {})}, context)
+    except BaseException:
+        context.close_shared()  # stop any emulator already started
+        raise
     station = RecognitionStationInfo(deployment.present_point, deployment.recognition_cameras)
     return Cell(devices, deployment.locations, station, context)
+
+
+def _run_section_hooks(deployment: Deployment, context: BackendContext) -> dict[str, dict[str, Any]]:
+    devices = {n: (d.role, d.backend, dict(d.options)) for n, d in deployment.devices.items()}
+    out: dict[str, dict[str, Any]] = {}
+    for section in list(deployment.sections):
+        hook = registry.section_hook(section)
+        if hook is None or section not in deployment.raw:  # only a section the file really has
+            continue
+        try:
+            changed = hook(context, devices)
+        except ValueError as exc:
+            key, _, expected = str(exc).partition(": ")
+            raise ConfigError(deployment.path, key if expected else section, expected or str(exc)) from exc
+        for name, opts in changed.items():
+            out.setdefault(name, {}).update(opts)
+    return out

@@ -28,7 +28,23 @@ BUILTIN_BACKENDS: dict[tuple[str, str], str] = {
     ("scale", "sim"): "hal.backends.sim:SimScale",
     ("camera", "sim"): "hal.backends.sim:SimCamera",
     ("catalog", "sim"): "hal.backends.sim:SimCatalog",
+    ("catalog", "folder"): "hal.backends.folder_catalog:FolderCatalog",
     ("ground_truth", "sim"): "hal.backends.sim:SimGroundTruth",
+    ("gripper", "robotiq"): "hal.backends.robotiq_gripper:RobotiqGripper",
+    ("suction", "epick"): "hal.backends.epick:EPickSuctionCup",
+    ("scale", "mtsics"): "hal.backends.mtsics:MTSICSScale",
+    ("scale", "canopen"): "hal.backends.canopen_scale:CANopenScale",
+    ("camera", "replay"): "hal.backends.replay_camera:ReplayCamera",
+    ("camera", "realsense"): "hal.backends.realsense:RealSenseCamera",
+    ("arm", "abb"): "hal.backends.abb:AbbRapidArm",
+}
+
+# Hooks for top-level deployment sections that a backend owns, run by the cell builder
+# before any device is created: `hook(context, devices)` with `devices` = {name: (role,
+# backend, options)} returns {device name: option overrides}. `[emulation]` starts the
+# protocol emulators on the pybullet cell and points the real drivers at them.
+SECTION_HOOKS: dict[str, str] = {
+    "emulation": "hal.backends.emulation:prepare",
 }
 
 _registered: dict[tuple[str, str], str | type] = {}
@@ -122,6 +138,15 @@ def _all() -> dict[tuple[str, str], str | type]:
 def available(role: str) -> list[str]:
     """Names of the backends for `role`, sorted."""
     return sorted(name for (r, name) in _all() if r == role)
+
+
+def section_hook(section: str) -> Callable[..., dict[str, dict[str, Any]]] | None:
+    """The hook of a top-level section (see SECTION_HOOKS), or None if it has none."""
+    target = SECTION_HOOKS.get(section)
+    if target is None:
+        return None
+    module_name, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module_name), attr)
 
 
 def lookup(role: str, backend: str) -> type:

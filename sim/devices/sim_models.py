@@ -1,0 +1,104 @@
+"""Adapters from the pybullet `SimWorld` to the device emulators' models.
+
+Each emulator (sim/devices/*_emulator.py) reads or drives a small model object
+(a Protocol in its module); these classes implement those models on a `SimWorld`, so
+the real drivers, talking real bytes to the emulators, act on the pybullet cell.
+
+SimWorld is not thread-safe and the emulators serve from their own threads: every
+model here takes `world_lock(world)`, one re-entrant lock per world, which anything
+else touching the same world from another thread (the sim arm, a test) should take too:
+
+    with world_lock(world):
+        world.effector.move(...)
+"""
+from __future__ import annotations
+
+import threading
+import weakref
+
+import numpy as np
+
+from sim.devices.epick_emulator import SuctionState
+from sim.world import SimWorld
+
+_locks: "weakref.WeakKeyDictionary[SimWorld, threading.RLock]" = weakref.WeakKeyDictionary()
+_locks_guard = threading.Lock()
+
+
+def world_lock(world: SimWorld) -> threading.RLock:
+    """The one lock of `world`, shared by all emulators and models of it."""
+    with _locks_guard:
+        lock = _locks.get(world)
+        if lock is None:
+            lock = threading.RLock()
+            _locks[world] = lock
+        return lock
+
+
+class SimScaleModel:
+    """The scale under a bin: the masses resting in it (`SimWorld.bin_mass`), in grams.
+
+    For `MTSICSEmulator` and `CANopenScaleEmulator`: `gross_grams() -> (grams, stable)`.
+    """
+
+    def __init__(self, world: SimWorld, location: str, noise_grams: float = 0.0, seed: int = 0,
+                 fixture_grams: float = 0.0) -> None:
+        world.layout.bin(location)  # KeyError for an unknown bin, now rather than in a thread
+        self.world = world
+        self.location = location
+        self.noise_grams = float(noise_grams)
+        self.fixture_grams = float(fixture_grams)  # what sits on the scale besides the contents (the bin)
+        self._rng = np.random.default_rng([seed, sum(map(ord, location))])
+
+    def gross_grams(self) -> tuple[float, bool]:
+        with world_lock(self.world):
+            kg, still = self.world.bin_mass(self.location)
+        noise = float(self._rng.normal(0.0, self.noise_grams)) if self.noise_grams > 0 else 0.0
+        return self.fixture_grams + kg * 1000.0 + noise, still
+
+
+class SimSuctionModel:
+    """The effector's cup on the world: the seal model decides; for `EPickEmulator`."""
+
+    def __init__(self, world: SimWorld, settle_steps: int = 60) -> None:
+        self.world = world
+        self.settle_steps = int(settle_steps)
+
+    def grip(self) -> SuctionState:
+        with world_lock(self.world):
+            self.world.effector.activate_suction(self.world.masses(), self.world.porous())
+            return self.state()
+
+    def release(self) -> SuctionState:
+        with world_lock(self.world):
+            had = self.world.effector.held is not None
+            self.world.effector.release()
+            if had:
+                self.world.step(self.settle_steps)  # the object settles where it was let go
+            return self.state()
+
+    def state(self) -> SuctionState:
+        with world_lock(self.world):
+            e = self.world.effector
+            sealed = e.held is not None
+            vacuum = e.last_seal.vacuum_kpa if e.suction_on and sealed else 0.0
+            return SuctionState(e.suction_on, sealed, float(vacuum), e.last_seal.reason)
+
+
+class SimGripperModel:
+    """Jaws for `RobotiqGripperEmulator`. The effector has no jaws yet: a simple state,
+    with an optional object of `object_width` metres between the fingers."""
+
+    def __init__(self, world: SimWorld | None = None, object_width: float | None = None) -> None:
+        self.world = world
+        self.object_width = object_width
+        self.width = float("inf")
+
+    def move(self, target_width: float, force: float) -> tuple[float, bool]:
+        lock = world_lock(self.world) if self.world is not None else threading.RLock()
+        with lock:
+            start, self.width = self.width, float(target_width)
+            if self.object_width is not None and target_width < self.object_width <= start + 1e-9:
+                self.width = float(self.object_width)
+                return self.width, True
+            return self.width, False
