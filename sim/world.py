@@ -8,6 +8,7 @@ rather than restoring state.
 from __future__ import annotations
 
 import logging
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +36,9 @@ class SimWorld:
                  camera_resolution: tuple[int, int] = (640, 480)) -> None:
         self.layout = layout
         self.seed = seed
+        # pybullet is not thread-safe: device emulators serving this world from their own
+        # threads, and the sim HAL devices, take this lock around every call into it.
+        self.lock = threading.RLock()
         self.rng = np.random.default_rng(seed)
         self.client = p.connect(p.DIRECT)
         p.resetSimulation(physicsClientId=self.client)

@@ -97,6 +97,14 @@ class _SimDevice:
         except p.error as exc:  # pybullet's own error type
             raise DeviceFault(self.name, "configure", f"pybullet: {exc}") from exc  # type: ignore[attr-defined]
 
+    def _call(self, operation, fn, *args, **kwargs):
+        """Every operation holds the world's lock: emulators may serve the same world from other threads."""
+        world = getattr(self, "world", None)
+        if world is None:  # not configured: the base class says so
+            return super()._call(operation, fn, *args, **kwargs)  # type: ignore[misc]
+        with world.lock:
+            return super()._call(operation, fn, *args, **kwargs)  # type: ignore[misc]
+
 
 class SimArm(_SimDevice, Arm):
     """The floating end-effector as an arm: straight-line TCP moves at the commanded speed."""

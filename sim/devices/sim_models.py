@@ -14,25 +14,16 @@ else touching the same world from another thread (the sim arm, a test) should ta
 from __future__ import annotations
 
 import threading
-import weakref
 
 import numpy as np
 
 from sim.devices.epick_emulator import SuctionState
 from sim.world import SimWorld
 
-_locks: "weakref.WeakKeyDictionary[SimWorld, threading.RLock]" = weakref.WeakKeyDictionary()
-_locks_guard = threading.Lock()
-
 
 def world_lock(world: SimWorld) -> threading.RLock:
-    """The one lock of `world`, shared by all emulators and models of it."""
-    with _locks_guard:
-        lock = _locks.get(world)
-        if lock is None:
-            lock = threading.RLock()
-            _locks[world] = lock
-        return lock
+    """The one lock of `world` (`SimWorld.lock`), shared by all emulators, models and sim devices of it."""
+    return world.lock
 
 
 class SimScaleModel:
