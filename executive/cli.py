@@ -23,6 +23,7 @@ EXIT_DEVICE = 3
 # One module per sub-command (see executive/commands/__init__.py); add new ones here.
 COMMANDS = [
     "executive.commands.run",
+    "executive.commands.trace",
     "executive.commands.hal",
 ]
 

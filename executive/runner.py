@@ -1,7 +1,9 @@
 """Run a task: build the cell from a deployment, tick the tree, write the run directory.
 
-    runs/<id>/trace.jsonl   the tick trace (executive/trace.py)
+    runs/<id>/trace.jsonl   the tick trace (executive/trace.py, docs/trace-format.md)
+    runs/<id>/artifacts/    pictures the trace refers to (heightmaps, recognition crops)
     runs/<id>/summary.json  what happened, in numbers
+    runs/<id>/trace.html    the trace viewer, with `RunOptions.html` (`pickfirst run --html`)
 
 The cell is always closed, and the summary written, however the run ends (finished,
 budget, attempts exhausted, an exception): nothing is lost on a fault.
@@ -43,6 +45,7 @@ class RunOptions:
     budget_s: float | None = None
     runs_dir: Path = Path("runs")
     run_id: str | None = None
+    html: Path | bool | None = None  # True: runs/<id>/trace.html; a path: there; None/False: no viewer
 
 
 @dataclass
@@ -117,7 +120,8 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
         header = {"deployment": {"path": str(deployment.path), "name": deployment.name},
                   "task": {"kind": "stow", "budget_s": budget, "seed": options.seed, "objects": options.objects},
                   "run_id": run_id}
-        recorder = TraceRecorder(run_dir / "trace.jsonl", tree, header, clock)
+        recorder = TraceRecorder(run_dir / "trace.jsonl", tree, header, clock, artifacts=True)
+        task.cell = recorder.trace_devices(cell)  # every HAL call of the tree becomes a trace event
 
         def emit(kind: str, **data: Any) -> None:
             if kind == "recognition" and truth is not None:
@@ -140,10 +144,28 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
             cell.close()
         finally:
             if recorder is not None:
-                recorder.close()
-            (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+                recorder.close(summary["status"])
+            try:
+                if options.html and recorder is not None:
+                    viewer = _write_viewer(run_dir, options.html)
+                    if viewer is not None:
+                        summary["html"] = str(viewer)
+            finally:
+                (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     summary["run_dir"] = str(run_dir)
     return summary
+
+
+def _write_viewer(run_dir: Path, html: Path | bool) -> Path | None:
+    from executive.trace_html import write_html
+
+    out = run_dir / "trace.html" if html is True else Path(html)
+    try:
+        write_html(run_dir / "trace.jsonl", out)
+    except Exception as exc:  # the run itself is done and saved; say why there is no viewer
+        log.warning("trace viewer not written: %s", exc)
+        return None
+    return out
 
 
 def _task_clock(deployment: Deployment, cell: Cell) -> Clock:

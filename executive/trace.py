@@ -3,13 +3,24 @@
 One JSON object per line, written and flushed a line at a time so a trace is readable
 up to its last whole line if the run dies: first a header (the tree's structure with
 stable node ids, the deployment, versions), then per tick a `tick` record (each
-visited node's status and feedback), with `event` records (planner decisions,
-attempts, recognitions, placements, device faults) written as they happen.
+visited node's status, feedback and timing, nodes started and stopped, blackboard keys
+written, artifacts), with `event` records (HAL calls, planner decisions, attempts,
+recognitions, placements, device faults) written as they happen, and an `end` record
+when the run closes the trace.
+
+The recorder is a py_trees visitor (which nodes were ticked, in order, and when) plus a
+post-tick handler that writes the tick. It is built to cost little per tick: the line
+is assembled from cached fragments, values are summarised only when a blackboard key
+was written, and artifacts are drawn only in ticks that wrote the keys they show.
+Reading traces back is `executive.trace_model` (no numpy or py_trees needed).
 """
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
+import enum
 import json
+import logging
 import time
 from importlib import metadata
 from pathlib import Path
@@ -17,27 +28,63 @@ from typing import Any, TextIO
 
 import numpy as np
 import py_trees
+from py_trees.blackboard import ActivityType, Blackboard
+from py_trees.common import Status
 
-FORMAT = "pickfirst.trace/1"
+from executive.trace_model import FORMAT, read_trace  # noqa: F401  (read_trace is part of this module's API)
+
+log = logging.getLogger(__name__)
+
+#: Elements kept of a list or tuple in a summary; longer ones become {"list": n, "head": [...]}.
+SUMMARY_ITEMS = 8
+#: Events carry small explicit lists (alternatives, candidates): keep more of them.
+EVENT_ITEMS = 64
+#: Arrays with more elements than this are summarised as shape and dtype, never dumped.
+ARRAY_ITEMS = 4
+SUMMARY_DEPTH = 4
+STRING_CHARS = 200
+
+
+def summarise(value: Any, max_items: int = SUMMARY_ITEMS, depth: int = 0) -> Any:
+    """A compact, JSON-safe summary of a value: arrays become shape and dtype, long
+    lists their length and first items, dataclasses their fields (with `_class`)."""
+    if value is None or isinstance(value, (bool, int)):
+        return value
+    if isinstance(value, str):
+        return value if len(value) <= STRING_CHARS else value[:STRING_CHARS] + "..."
+    if isinstance(value, float):
+        return float(f"{value:.9g}") if np.isfinite(value) else str(value)
+    if isinstance(value, enum.Enum):
+        return value.name
+    if isinstance(value, np.generic):
+        return summarise(value.item(), max_items, depth)
+    if isinstance(value, np.ndarray):
+        if value.size <= ARRAY_ITEMS:
+            return [summarise(v, max_items, depth + 1) for v in value.reshape(-1).tolist()]
+        return {"array": list(value.shape), "dtype": str(value.dtype)}
+    if depth >= SUMMARY_DEPTH:
+        return {"_class": type(value).__name__}
+    if isinstance(value, dict):
+        items = list(value.items())
+        out = {str(k): summarise(v, max_items, depth + 1) for k, v in items[:max(max_items, 16)]}
+        if len(items) > len(out):
+            out["_more"] = len(items) - len(out)
+        return out
+    if isinstance(value, (list, tuple)):
+        if len(value) <= max_items:
+            return [summarise(v, max_items, depth + 1) for v in value]
+        return {"list": len(value), "head": [summarise(v, max_items, depth + 1) for v in value[:3]]}
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        out = {"_class": type(value).__name__}
+        for f in dataclasses.fields(value):
+            out[f.name] = summarise(getattr(value, f.name, None), max_items, depth + 1)
+        return out
+    return {"_class": type(value).__name__, "repr": repr(value)[:120]}
 
 
 def _jsonable(value: Any) -> Any:
-    """Compact, JSON-safe summaries: arrays become their shape and dtype, never their data."""
-    if isinstance(value, (str, int, bool)) or value is None:
-        return value
-    if isinstance(value, float):
-        return value if np.isfinite(value) else str(value)
-    if isinstance(value, np.generic):
-        return _jsonable(value.item())
-    if isinstance(value, np.ndarray):
-        if value.size <= 4:
-            return [_jsonable(v) for v in value.reshape(-1).tolist()]
-        return {"array": list(value.shape), "dtype": str(value.dtype)}
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    return repr(value)[:200]
+    """Summaries for event data (kept for callers of the first recorder)."""
+    return summarise(value, EVENT_ITEMS)
 
 
 def _kind(node: py_trees.behaviour.Behaviour) -> str:
@@ -91,24 +138,33 @@ def package_versions() -> dict[str, str]:
 
 
 class _TickVisitor(py_trees.visitors.VisitorBase):
-    """Collects the nodes visited in one tick, in visiting order."""
+    """Collects the nodes ticked in one tick, in visiting order, with the time each returned."""
 
     def __init__(self) -> None:
         super().__init__(full=False)
-        self.visited: list[py_trees.behaviour.Behaviour] = []
-
-    def initialise(self) -> None:
-        self.visited = []
+        self.visited: list[tuple[py_trees.behaviour.Behaviour, float]] = []
+        self._append = self.visited.append
+        self._now = time.perf_counter
 
     def run(self, behaviour: py_trees.behaviour.Behaviour) -> None:
-        self.visited.append(behaviour)
+        self._append((behaviour, self._now()))
+
+
+# activity items carry the type as its string value
+_WRITES = {ActivityType.WRITE.value: "write", ActivityType.INITIALISED.value: "init", ActivityType.UNSET.value: "unset"}
+_RUNNING = Status.RUNNING
 
 
 class TraceRecorder:
-    """Attach to a BehaviourTree: writes the header now, a record after every tick."""
+    """Attach to a BehaviourTree: writes the header now, a record after every tick.
+
+    `artifacts`: a directory (relative paths in the trace are taken from the trace's
+    directory) for PNGs drawn from blackboard values, True for `<trace dir>/artifacts`,
+    or None for none. `blackboard`: record blackboard writes (py_trees' activity stream).
+    """
 
     def __init__(self, path: Path, tree: py_trees.trees.BehaviourTree, header: dict[str, Any],
-                 clock=None) -> None:
+                 clock=None, *, artifacts: Path | bool | None = None, blackboard: bool = True) -> None:
         self.path = Path(path)
         self.tree = tree
         self.clock = clock
@@ -119,54 +175,156 @@ class TraceRecorder:
         tree.add_pre_tick_handler(self._pre_tick)
         tree.add_post_tick_handler(self._post_tick)
         self._tick_started = 0.0
+        self._tick_started_mono = 0.0
+        self._running: dict[int, py_trees.behaviour.Behaviour] = {}
+        self._fragments: dict[tuple[int, Status, str], str] = {}
+        self._tick_events: list[tuple[str, dict[str, Any]]] = []
         self.ticks = 0
+        self._own_stream = False
+        if blackboard:
+            if Blackboard.activity_stream is None:
+                Blackboard.enable_activity_stream(maximum_size=1_000_000)
+                self._own_stream = True
+            Blackboard.activity_stream.clear()
+        self._blackboard = blackboard
+        self._artifacts = None
+        if artifacts:
+            from executive.trace_artifacts import ArtifactRenderer  # cv2 only when drawing
+
+            folder = self.path.parent / "artifacts" if artifacts is True else Path(artifacts)
+            self._artifacts = ArtifactRenderer(folder, self.path.parent)
+        self.started_monotonic = time.monotonic()
         self._write({
             "kind": "header", "format": FORMAT,
             "started_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(),
-            "started_monotonic": time.monotonic(),
+            "started_monotonic": self.started_monotonic,
             "versions": package_versions(),
             "tree": self.nodes,
             **_jsonable(header),
         })
 
+    # -- writing ------------------------------------------------------------------------
     def _write(self, record: dict[str, Any]) -> None:
+        self._write_line(json.dumps(record, separators=(",", ":")))
+
+    def _write_line(self, line: str) -> None:
         if self._file.closed:
             return
-        self._file.write(json.dumps(record, separators=(",", ":")) + "\n")
+        self._file.write(line + "\n")
         self._file.flush()
 
     def _pre_tick(self, tree: py_trees.trees.BehaviourTree) -> None:
-        self._tick_started = time.monotonic()
+        self._visitor.visited.clear()
+        self._tick_started_mono = time.monotonic()
+        self._tick_started = time.perf_counter()
+
+    def _fragment(self, node_id: int, status: Status, feedback: str) -> str:
+        key = (node_id, status, feedback)
+        frag = self._fragments.get(key)
+        if frag is None:
+            frag = '{"id":%d,"status":"%s","feedback":%s,"end_us":' % (node_id, status.name, json.dumps(feedback))
+            if len(self._fragments) > 50_000:  # feedback that changes every tick: don't grow for ever
+                self._fragments.clear()
+            self._fragments[key] = frag
+        return frag
 
     def _post_tick(self, tree: py_trees.trees.BehaviourTree) -> None:
+        end = time.perf_counter()
         self.ticks += 1
-        now = time.monotonic()
-        self._write({
-            "kind": "tick", "tick": self.ticks, "t": now,
-            "clock": None if self.clock is None else self.clock.now(),
-            "duration_s": round(now - self._tick_started, 6),
-            "status": tree.root.status.name,
-            "nodes": [{"id": self._ids[n.id], "status": n.status.name, "feedback": n.feedback_message}
-                      for n in self._visitor.visited],
-        })
+        start = self._tick_started
+        ids, fragment, fragments = self._ids, self._fragment, self._fragments
+        parts = []
+        running: dict[int, py_trees.behaviour.Behaviour] = {}
+        for node, at in self._visitor.visited:
+            i = ids.get(node.id)
+            if i is None:  # added to the tree after the header was written: not in this trace
+                continue
+            status = node.status
+            frag = fragments.get((i, status, node.feedback_message)) or fragment(i, status, node.feedback_message)
+            parts.append(f"{frag}{int((at - start) * 1e6)}}}")
+            if status is _RUNNING:
+                running[i] = node
+        self._visitor.visited.clear()
+        started = [i for i in running if i not in self._running]
+        stopped = []
+        for i, node in self._running.items():
+            if i not in running:
+                if node.status is _RUNNING:  # still running, not ticked this time
+                    running[i] = node
+                else:
+                    stopped.append([i, node.status.name])
+        self._running = running
+        clock = None if self.clock is None else self.clock.now()
+        line = ('{"kind":"tick","tick":%d,"t_start":%r,"t":%r,"clock":%s,"duration_s":%r,"status":"%s","nodes":[%s]'
+                % (self.ticks, self._tick_started_mono, self._tick_started_mono + (end - start),
+                   "null" if clock is None else repr(float(clock)), round(end - start, 6),
+                   tree.root.status.name, ",".join(parts)))
+        if started:
+            line += ',"started":' + json.dumps(started)
+        if stopped:
+            line += ',"stopped":' + json.dumps(stopped)
+        writes = self._blackboard_writes()
+        if writes:
+            line += ',"blackboard":' + json.dumps(
+                [{"key": k, "op": _WRITES[item.activity_type], "by": item.client_name,
+                  "value": None if item.activity_type == ActivityType.UNSET.value else summarise(item.current_value)}
+                 for k, item in writes.items()], separators=(",", ":"))
+        if self._artifacts is not None and writes:
+            made = self._artifacts.render(self.ticks, set(writes), Blackboard.storage, self._tick_events)
+            if made:
+                line += ',"artifacts":' + json.dumps(made, separators=(",", ":"))
+        self._tick_events = []
+        self._write_line(line + "}")
 
+    def _blackboard_writes(self) -> dict[str, Any]:
+        stream = Blackboard.activity_stream if self._blackboard else None
+        if stream is None or not stream.data:
+            return {}
+        writes = {}
+        for item in stream.data:
+            if item.activity_type in _WRITES:
+                writes[item.key] = item  # the last write of a key in this tick
+        stream.clear()
+        return writes
+
+    # -- events -------------------------------------------------------------------------
     def event(self, kind: str, **data: Any) -> None:
         """An event during the current tick (decision, attempt, fault, ...)."""
+        if kind in ("attempt", "decision", "rejected"):
+            self._tick_events.append((kind, data))
         self._write({"kind": "event", "tick": self.ticks + 1, "type": kind, "t": time.monotonic(),
                      **_jsonable(data)})
 
-    def close(self) -> None:
-        if not self._file.closed:
-            self._file.close()
+    def hal_call(self, device: str, role: str, operation: str, args: tuple, kwargs: dict[str, Any],
+                 duration_s: float, result: Any = None, error: BaseException | None = None) -> None:
+        """One public call on a device (recorded by the proxies of `trace_devices`)."""
+        record: dict[str, Any] = {"kind": "event", "tick": self.ticks + 1, "type": "hal", "t": time.monotonic(),
+                                  "device": device, "role": role, "operation": operation,
+                                  "duration_s": round(duration_s, 6)}
+        if args:
+            record["args"] = summarise(list(args))
+        if kwargs:
+            record["kwargs"] = summarise(kwargs)
+        if error is None:
+            record["result"] = summarise(result)
+        else:
+            record["error"] = type(error).__name__
+            record["detail"] = str(error)[:300]
+        self._write(record)
 
+    def trace_devices(self, cell):
+        """A copy of `cell` whose devices record each public call as a `hal` event
+        (the ground-truth device, which only scores a simulated run, is left out)."""
+        from executive.trace_hal import traced_cell
 
-def read_trace(path: Path) -> list[dict[str, Any]]:
-    """All whole records of a trace; a torn last line (a crash mid-write) is skipped."""
-    records = []
-    with Path(path).open(encoding="utf-8") as f:
-        for line in f:
-            try:
-                records.append(json.loads(line))
-            except json.JSONDecodeError:
-                break
-    return records
+        return traced_cell(cell, self.hal_call)
+
+    def close(self, status: str | None = None) -> None:
+        """Write the `end` record and close the file (idempotent)."""
+        if self._file.closed:
+            return
+        self._write({"kind": "end", "ticks": self.ticks, "t": time.monotonic(), "status": status})
+        self._file.close()
+        if self._own_stream:
+            Blackboard.disable_activity_stream()
+            self._own_stream = False

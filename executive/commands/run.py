@@ -32,6 +32,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("--budget", type=_positive_float, help="time budget in seconds of the run clock")
     run.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run directories go (default: runs)")
     run.add_argument("--quiet", action="store_true", help="no progress lines, only the summary")
+    run.add_argument("--html", nargs="?", const=True, default=None, type=Path, metavar="FILE",
+                     help="also write the trace viewer (default FILE: <run dir>/trace.html)")
     run.set_defaults(func=cmd_run)
 
 
@@ -39,10 +41,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     deployment = load_deployment(args.deployment)
     from executive.runner import RunOptions, run_stow  # heavy imports only once the file is valid
 
-    options = RunOptions(seed=args.seed, objects=args.objects, budget_s=args.budget, runs_dir=args.runs_dir)
+    options = RunOptions(seed=args.seed, objects=args.objects, budget_s=args.budget, runs_dir=args.runs_dir,
+                         html=args.html)
     say = (lambda line: None) if args.quiet else None
     summary = run_stow(deployment, options, say)
     keys = ("status", "objects_total", "objects_stowed", "recognition_correct", "attempts", "successes",
-            "success_rate", "wall_s", "sim_s", "run_dir")
+            "success_rate", "wall_s", "sim_s", "run_dir") + (("html",) if args.html else ())
     print(json.dumps({k: summary.get(k) for k in keys}, indent=2))
     return 0
