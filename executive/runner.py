@@ -27,8 +27,10 @@ from executive.cell_builder import build_cell
 from executive.clock import Clock, SourceClock, WallClock
 from executive.config import Deployment
 from executive.planner import Planner
+from executive.state import StateTracker
 from executive.trace import TraceRecorder
 from hal.cell import Cell
+from hal.faults import FaultRecord, inject
 from hal.interfaces import LifecycleState
 from perception.recognition import ProductIndex
 from trees.base import clear_task_blackboard
@@ -58,6 +60,8 @@ class RunStats:
     recognition_correct: int = 0
     placed: int = 0
     faults: int = 0
+    recoveries: int = 0
+    recoveries_failed: int = 0
     last: dict[str, Any] = field(default_factory=dict)
 
     def on_event(self, kind: str, data: dict[str, Any]) -> None:
@@ -73,6 +77,11 @@ class RunStats:
             self.placed += 1
         elif kind == "fault":
             self.faults += 1
+        elif kind == "recovery":
+            if data.get("ok"):
+                self.recoveries += 1
+            else:
+                self.recoveries_failed += 1
         self.last[kind] = data
 
 
@@ -91,15 +100,21 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
     say = say or _progress(sys.stderr)
     run_id = options.run_id or new_run_id()
     run_dir = Path(options.runs_dir) / run_id
-    run_dir.mkdir(parents=True, exist_ok=False)
     wall_start = time.monotonic()
     overrides = {"seed": options.seed, "objects": options.objects}
     budget = options.budget_s if options.budget_s is not None else deployment.run.budget_s
-    cell = build_cell(deployment, overrides)
+    cell = build_cell(deployment, overrides)  # a deployment problem found here leaves no run directory
+    injected = [inject(cell.devices[spec.device], spec) for spec in deployment.faults]
+    try:
+        run_dir.mkdir(parents=True, exist_ok=False)
+    except OSError:
+        cell.close()
+        raise
     summary: dict[str, Any] = {"run_id": run_id, "deployment": str(deployment.path), "task": "stow",
                                "status": "error"}
     recorder = None
     initial: list[str] | None = None
+    state: StateTracker | None = None
     stats = RunStats()
     try:
         cell.start()
@@ -109,11 +124,14 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
         initial = truth.contents(source) if truth is not None else None
         items = cell.catalog.items()
         planner = Planner(deployment.planner, clock)
+        masses = {it.name: it.mass for it in items}
+        # a stow task starts with every catalog item in the source, as ARC's stow task lists the tote's items
+        state = StateTracker.for_locations(cell.locations, {source: list(masses)}, masses)
         task = TaskContext(
             cell=cell, planner=planner, clock=clock, budget_s=budget,
             perception=PerceptionSettings(**deployment.perception.__dict__),
             recognizer=ProductIndex([(it.name, it.images) for it in items]),
-            masses={it.name: it.mass for it in items}, started_at=clock.now(),
+            masses=masses, state=state, started_at=clock.now(),
         )
         clear_task_blackboard()
         tree = py_trees.trees.BehaviourTree(create_stow_tree())
@@ -139,7 +157,7 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
         summary["status"] = "interrupted"
         raise
     finally:
-        summary.update(_summarise(cell, stats, wall_start, initial))
+        summary.update(_summarise(cell, stats, wall_start, initial, state, injected))
         try:
             cell.close()
         finally:
@@ -209,7 +227,8 @@ def _tick_until_done(tree: py_trees.trees.BehaviourTree, max_attempts: int, stat
             return f"stopped: nothing to try in {idle} ticks in a row"
 
 
-def _summarise(cell: Cell, stats: RunStats, wall_start: float, initial: list[str] | None) -> dict[str, Any]:
+def _summarise(cell: Cell, stats: RunStats, wall_start: float, initial: list[str] | None,
+               state: StateTracker | None, injected: list[FaultRecord]) -> dict[str, Any]:
     truth = cell.ground_truth
     out: dict[str, Any] = {
         "attempts": dict(stats.attempts),
@@ -220,6 +239,12 @@ def _summarise(cell: Cell, stats: RunStats, wall_start: float, initial: list[str
         "recognitions": stats.recognitions,
         "recognition_correct": stats.recognition_correct if truth is not None else None,
         "faults": stats.faults,
+        "faults_injected": sum(r.injected for r in injected),
+        "recoveries": stats.recoveries,
+        "recoveries_failed": stats.recoveries_failed,
+        "state": None if state is None else state.snapshot(),
+        "state_discrepancies": None if state is None else len(state.discrepancies),
+        "state_matches_truth": None,
         "wall_s": round(time.monotonic() - wall_start, 3),
         "sim_s": None,
         "objects_total": None if initial is None else len(initial),
@@ -231,6 +256,9 @@ def _summarise(cell: Cell, stats: RunStats, wall_start: float, initial: list[str
             out["sim_s"] = round(truth.sim_time(), 3)
             out["objects_stowed"] = sum(len(truth.contents(name)) for name in cell.storage())
             out["remaining"] = truth.contents(cell.source())
+            if state is not None:
+                actual = {name: sorted(truth.contents(name)) for name in cell.locations}
+                out["state_matches_truth"] = state.snapshot() == actual
         except Exception as exc:  # the summary is written even when the simulator is gone
             log.warning("ground truth unavailable for the summary: %s", exc)
     attempts = out["attempts_total"]

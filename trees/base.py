@@ -63,6 +63,7 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
 
     def update(self) -> Status:
         assert self.task is not None, f"{self.name}: setup() was not called"
+        self.feedback_message = ""  # never show last tick's message as this tick's
         try:
             return self.step()
         except HalError as exc:

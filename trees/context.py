@@ -37,6 +37,14 @@ class PlannerLike(Protocol):
     def placed(self, bin_name: str) -> int: ...
 
 
+class StateLike(Protocol):
+    """executive.state.StateTracker, as the tree uses it."""
+
+    def move(self, item: str, source: str, target: str, time: float = 0.0) -> Any: ...
+
+    def check(self, change: Any, measured: dict[str, float]) -> list[Any]: ...
+
+
 @dataclass
 class PerceptionSettings:
     heightmap_resolution: float = 0.002
@@ -65,6 +73,7 @@ class TaskContext:
     motion: MotionSettings = field(default_factory=MotionSettings)
     recognizer: Any = None  # perception.recognition.ProductIndex, built by the runner
     masses: dict[str, float] = field(default_factory=dict)  # catalog weights, kg
+    state: StateLike | None = None  # what is where; None: not tracked
     started_at: float = 0.0
     emit: Callable[..., None] = lambda kind, **data: None  # events for the trace
     sleep: Callable[[float], None] = time.sleep  # waits (recovery backoff); tests pass a fake

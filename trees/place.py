@@ -39,5 +39,22 @@ class PlaceInStorage(TaskBehaviour):
         self.bb.placed = {"bin": bin_name, "name": name, "gained_kg": gained, "confirmed": confirmed}
         self.task.emit("place", bin=bin_name, name=name, gained_kg=None if gained is None else round(gained, 4),
                        confirmed=confirmed, contact=down.hit)
+        self._track(name, bin_name, recognition, gained)
         self.feedback_message = f"{name or 'unknown'} in {bin_name}" + ("" if confirmed else " (scale disagrees)")
         return Status.SUCCESS
+
+    def _track(self, name: str | None, bin_name: str, recognition, gained: float | None) -> None:
+        """Tell the state tracker, and check the move against both scales."""
+        state = self.task.state
+        if state is None:
+            return
+        source = self.task.cell.source()
+        change = state.move(name or "unknown", source, bin_name, self.task.clock.now())
+        measured = {}
+        if recognition is not None and recognition.measured_mass is not None:
+            measured[source] = -recognition.measured_mass
+        if gained is not None:
+            measured[bin_name] = gained
+        for d in state.check(change, measured):
+            self.task.emit("discrepancy", location=d.location, item=change.item,
+                           expected_kg=round(d.expected_kg, 4), measured_kg=round(d.measured_kg, 4))

@@ -24,6 +24,7 @@ def test_small_scene_is_stowed_completely_and_traced(tmp_path):
     assert summary["objects_stowed"] == 4 and summary["remaining"] == []
     assert summary["recognition_correct"] == 4 == summary["recognitions"]
     assert summary["successes_total"] == 4 <= summary["attempts_total"]
+    assert summary["state_matches_truth"] is True and summary["state"]["tote"] == []
     assert set(summary["attempts"]) <= {"suction-down", "suction-side"}
     assert summary["sim_s"] > 0 and summary["wall_s"] > 0
     assert any("placed" in line for line in lines)  # progress was shown
@@ -98,3 +99,33 @@ def test_a_device_that_fails_to_start_is_one_line_and_exit_3(tmp_path):
                                                    "no simulated camera 'tote-9'")
     summaries = list((tmp_path / "runs").glob("*/summary.json"))
     assert len(summaries) == 1 and json.loads(summaries[0].read_text())["status"] == "error"
+
+
+FAULTS = """
+[[faults]]
+device = "tote_cam_0"
+operation = "capture"
+error = "disconnected"
+every = 3
+
+[[faults]]
+device = "arm"
+operation = "guarded_move"
+error = "fault"
+at = [2]
+"""
+
+
+def test_injected_camera_and_arm_faults_are_recovered_and_nothing_is_lost(tmp_path):
+    path = tmp_path / "faulty.toml"
+    path.write_text(DEFAULT_DEPLOYMENT.read_text() + FAULTS)
+    summary = run_stow(load_deployment(path), RunOptions(seed=3, objects=4, runs_dir=tmp_path, run_id="f"),
+                       lambda line: None)
+    assert summary["status"] == "finished: source is empty"
+    assert summary["objects_stowed"] == 4
+    assert summary["faults_injected"] >= 3 and summary["faults"] == summary["faults_injected"]
+    assert summary["recoveries"] == summary["faults_injected"] and summary["recoveries_failed"] == 0
+    assert summary["state_matches_truth"] is True and summary["state_discrepancies"] == 0
+    events = [r for r in read_trace(tmp_path / "f" / "trace.jsonl") if r.get("kind") == "event"]
+    recovered = {e["device"] for e in events if e["type"] == "recovery" and e["ok"]}
+    assert recovered == {"tote_cam_0", "arm"}
