@@ -27,11 +27,8 @@ import time
 from dataclasses import dataclass
 from typing import Protocol
 
-from sim.devices.modbus_server import ModbusRtuSlave, bytes_to_regs, regs_to_bytes
+from sim.devices.modbus_server import RobotiqRegisterSlave, regs_to_bytes
 
-OUTPUT_BASE = 1000
-INPUT_BASE = 2000
-N_REGISTERS = 8
 ATMOSPHERE = 100  # pressure byte of ambient air
 
 FAULT_POROUS = 0x03
@@ -79,7 +76,7 @@ class FixedSurface:
         return self._state
 
 
-class EPickEmulator(ModbusRtuSlave):
+class EPickEmulator(RobotiqRegisterSlave):
     def __init__(self, model: SuctionModel | None = None, *, slave: int = 9, activation_s: float = 0.02,
                  leak_vacuum_kpa: float = 2.0, default_min_vacuum_kpa: float = 10.0,
                  host: str = "127.0.0.1", port: int = 0) -> None:
@@ -88,20 +85,11 @@ class EPickEmulator(ModbusRtuSlave):
         self.activation_s = float(activation_s)
         self.leak_vacuum_kpa = float(leak_vacuum_kpa)
         self.default_min_vacuum_kpa = float(default_min_vacuum_kpa)
-        self.output = bytearray(2 * N_REGISTERS)
         self.fault = 0  # a device fault to report (tests); object-level faults are computed
         self._activation_t: float | None = None
         self._vas = 0
         self._gripping = False
         self._pending = False
-
-    @property
-    def rACT(self) -> bool:
-        return bool(self.output[0] & 0x01)
-
-    @property
-    def rGTO(self) -> bool:
-        return bool(self.output[0] & 0x08)
 
     @property
     def rMOD(self) -> int:
@@ -130,8 +118,8 @@ class EPickEmulator(ModbusRtuSlave):
             self._vas = 3 if (self.rGTO and pr > ATMOSPHERE) else (2 if self.rACT else 0)
 
     def write_registers(self, address: int, values: list[int]) -> int | None:
-        start = address - OUTPUT_BASE
-        if start < 0 or start + len(values) > N_REGISTERS:
+        start = self.output_start(address, len(values))
+        if start is None:
             return 0x02
         now = time.monotonic()
         was_act = self.rACT
@@ -169,16 +157,7 @@ class EPickEmulator(ModbusRtuSlave):
         elif self._pending:
             fault = fault or FAULT_ACTION_DELAYED
         status = int(self.rACT) | (self.rMOD << 1) | (int(self.rGTO) << 3) | (sta << 4) | (obj << 6)
-        out = bytearray(2 * N_REGISTERS)
+        out = bytearray(2 * self.N_REGISTERS)
         out[0], out[1], out[2], out[3] = status & 0xFF, self._vas, fault & 0x0F, self.output[3]
         out[4] = max(0, min(255, int(round(ATMOSPHERE - vacuum))))
         return bytes(out)
-
-    def read_registers(self, function: int, address: int, count: int) -> list[int] | int:
-        if INPUT_BASE <= address and address + count <= INPUT_BASE + N_REGISTERS:
-            regs = bytes_to_regs(self.status_bytes())
-            return regs[address - INPUT_BASE: address - INPUT_BASE + count]
-        if function == 0x03 and OUTPUT_BASE <= address and address + count <= OUTPUT_BASE + N_REGISTERS:
-            regs = bytes_to_regs(bytes(self.output))
-            return regs[address - OUTPUT_BASE: address - OUTPUT_BASE + count]
-        return 0x02

@@ -291,3 +291,42 @@ def regs_to_bytes(values: list[int]) -> bytes:
 
 def bytes_to_regs(data: bytes) -> list[int]:
     return [int.from_bytes(data[i:i + 2], "big") for i in range(0, len(data), 2)]
+
+
+class RobotiqRegisterSlave(ModbusRtuSlave):
+    """Robotiq's register map, shared by the 2F grippers and the EPick: 8 output registers
+    written from 1000 (FC16), 8 input registers read from 2000 (FC03/FC04), and FC03 reads
+    the outputs back. Subclasses act on writes and say their status in `status_bytes()`."""
+
+    OUTPUT_BASE = 1000
+    INPUT_BASE = 2000
+    N_REGISTERS = 8  # 16 bytes each way
+
+    def __init__(self, slave: int = 9, host: str = "127.0.0.1", port: int = 0) -> None:
+        super().__init__(slave, host, port)
+        self.output = bytearray(2 * self.N_REGISTERS)
+
+    @property
+    def rACT(self) -> bool:
+        return bool(self.output[0] & 0x01)
+
+    @property
+    def rGTO(self) -> bool:
+        return bool(self.output[0] & 0x08)
+
+    def status_bytes(self) -> bytes:
+        raise NotImplementedError
+
+    def output_start(self, address: int, count: int) -> int | None:
+        """Index of the first output register a write of `count` at `address` covers, or None."""
+        start = address - self.OUTPUT_BASE
+        return start if 0 <= start and start + count <= self.N_REGISTERS else None
+
+    def read_registers(self, function: int, address: int, count: int) -> list[int] | int:
+        if self.INPUT_BASE <= address and address + count <= self.INPUT_BASE + self.N_REGISTERS:
+            regs = bytes_to_regs(self.status_bytes())
+            return regs[address - self.INPUT_BASE: address - self.INPUT_BASE + count]
+        if function == 0x03 and self.output_start(address, count) is not None:
+            regs = bytes_to_regs(bytes(self.output))
+            return regs[address - self.OUTPUT_BASE: address - self.OUTPUT_BASE + count]
+        return 0x02  # illegal data address

@@ -20,11 +20,7 @@ from __future__ import annotations
 import time
 from typing import Protocol
 
-from sim.devices.modbus_server import ModbusRtuSlave, bytes_to_regs, regs_to_bytes
-
-OUTPUT_BASE = 1000
-INPUT_BASE = 2000
-N_REGISTERS = 8  # 16 bytes each way
+from sim.devices.modbus_server import RobotiqRegisterSlave, regs_to_bytes
 
 
 class GripperModel(Protocol):
@@ -50,7 +46,7 @@ class FreeFingers:
         return self.width, False
 
 
-class RobotiqGripperEmulator(ModbusRtuSlave):
+class RobotiqGripperEmulator(RobotiqRegisterSlave):
     def __init__(self, model: GripperModel | None = None, *, slave: int = 9, max_width: float = 0.085,
                  open_position: int = 0, closed_position: int = 255, activation_s: float = 0.05,
                  motion_s: float = 0.05, host: str = "127.0.0.1", port: int = 0) -> None:
@@ -61,7 +57,6 @@ class RobotiqGripperEmulator(ModbusRtuSlave):
         self.closed_position = int(closed_position)
         self.activation_s = float(activation_s)
         self.motion_s = float(motion_s)
-        self.output = bytearray(2 * N_REGISTERS)
         self.fault = 0  # gFLT the gripper reports; tests may set device faults here
         self._activation_t: float | None = None
         self._pending_goto = False
@@ -80,14 +75,6 @@ class RobotiqGripperEmulator(ModbusRtuSlave):
         return int(round(self.closed_position - frac * (self.closed_position - self.open_position)))
 
     # -- state ------------------------------------------------------------------------
-    @property
-    def rACT(self) -> bool:
-        return bool(self.output[0] & 0x01)
-
-    @property
-    def rGTO(self) -> bool:
-        return bool(self.output[0] & 0x08)
-
     def _activated(self, now: float) -> bool:
         return self._activation_t is not None and now - self._activation_t >= self.activation_s
 
@@ -116,8 +103,8 @@ class RobotiqGripperEmulator(ModbusRtuSlave):
             self._start_motion(now)
 
     def write_registers(self, address: int, values: list[int]) -> int | None:
-        start = address - OUTPUT_BASE
-        if start < 0 or start + len(values) > N_REGISTERS:
+        start = self.output_start(address, len(values))
+        if start is None:
             return 0x02
         now = time.monotonic()
         was_act, was_gto, was_pr = self.rACT, self.rGTO, self.output[3]
@@ -156,15 +143,6 @@ class RobotiqGripperEmulator(ModbusRtuSlave):
         status = (int(self.rACT) | (int(self.rGTO) << 3) | (sta << 4) | (obj << 6)) & 0xFF
         position = self._position_at(now)
         current = 0x10 if moving or obj in (1, 2) else 0
-        out = bytearray(2 * N_REGISTERS)
+        out = bytearray(2 * self.N_REGISTERS)
         out[0], out[2], out[3], out[4], out[5] = status, self.fault & 0x0F, self.output[3], position, current
         return bytes(out)
-
-    def read_registers(self, function: int, address: int, count: int) -> list[int] | int:
-        if INPUT_BASE <= address and address + count <= INPUT_BASE + N_REGISTERS:
-            regs = bytes_to_regs(self.status_bytes())
-            return regs[address - INPUT_BASE: address - INPUT_BASE + count]
-        if function == 0x03 and OUTPUT_BASE <= address and address + count <= OUTPUT_BASE + N_REGISTERS:
-            regs = bytes_to_regs(bytes(self.output))
-            return regs[address - OUTPUT_BASE: address - OUTPUT_BASE + count]
-        return 0x02
