@@ -7,6 +7,7 @@ Prints the machine, then the median [p10, p90] wall time of
 200 x 300 cells, plus flush grasps along the four walls) on the fused two-view
 heightmap, and of `grasp_proposals` (20 proposals). There is no reference here: a
 plain per-cell, per-angle loop over the rectangles is minutes, not milliseconds.
+No target: exit status 0 whenever it runs.
 Data: $PICKFIRST_ARC_DATA, else <repo>/../shared/data/arc2017.
 """
 from __future__ import annotations

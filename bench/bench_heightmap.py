@@ -7,7 +7,8 @@ Prints the machine, then per case the median [p10, p90] wall time of
 `perception.heightmap.fuse_heightmap` and of `perception.reference.fuse_heightmap_reference`
 (one view at a time, float64 world points, no caches or tables) and the ratio of the
 medians. Target: the default (levelled, with backgrounds) case <= 10 ms median. The
-default splats the two views on two threads; "threads=1" is the same on one thread.
+default runs on one thread; "threads=2" splats the two views on two threads.
+Exit status 1 when the target is missed (bench/run_all.py reports it).
 Data: $PICKFIRST_ARC_DATA, else <repo>/../shared/data/arc2017.
 """
 from __future__ import annotations
@@ -32,7 +33,7 @@ def main(argv: list[str]) -> int:
           f"{runs} runs each (alternating blocks), milliseconds: median [p10, p90]")
     cases = {
         "levelled, with backgrounds (default)": ({}, {}),
-        "  the same on one thread (threads=1)": ({"threads": 1}, {}),
+        "  the same on two threads (threads=2)": ({"threads": 2}, {}),
         "raw poses, with backgrounds": ({"level_floor": False}, {"level_floor": False}),
         "no backgrounds (trees/perceive.py)": None,
     }
@@ -50,7 +51,7 @@ def main(argv: list[str]) -> int:
             worst = result["fast"][0]
     verdict = "meets" if worst <= TARGET_MS else "MISSES"
     print(f"default case: median {worst:.2f} ms, {verdict} the {TARGET_MS:.0f} ms target")
-    return 0
+    return 0 if worst <= TARGET_MS else 1
 
 
 if __name__ == "__main__":

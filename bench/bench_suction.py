@@ -9,6 +9,7 @@ variance, blur) per view and of `perception.reference.suction_affordance_referen
 ((H, W, 3) float64 clouds, np.cross normals, integral-image statistics) with the ratio
 of the medians; then `suction_proposals` and the heightmap variant
 `heightmap_suction` (no reference). Target: <= 50 ms per view.
+Exit status 1 when the target is missed (bench/run_all.py reports it).
 Data: $PICKFIRST_ARC_DATA, else <repo>/../shared/data/arc2017.
 """
 from __future__ import annotations
@@ -45,7 +46,7 @@ def main(argv: list[str]) -> int:
     print(report("heightmap_suction, 200 x 300 cells", compare(lambda: heightmap_suction(hm), None, runs)))
     verdict = "meets" if worst <= TARGET_MS else "MISSES"
     print(f"slowest view: median {worst:.2f} ms, {verdict} the {TARGET_MS:.0f} ms target")
-    return 0
+    return 0 if worst <= TARGET_MS else 1
 
 
 if __name__ == "__main__":

@@ -5,9 +5,14 @@ is therefore d * F(u, v) + (w . t + c), and because K^-1 (u, v, 1) =
 (xr[u] - k yr[v], yr[v], 1) (k = skew / fx), F(u, v) = A[u] + B[v] is separable. A
 heightmap column index, row index or height then costs one broadcast add and one
 multiply-add per pixel instead of a 3x3 matrix product over the image: that is most of
-what keeps two-view fusion near 10 ms. Inputs are assumed validated by the caller.
+what keeps two-view fusion under 10 ms. `pixel_table` memoises the full (H, W) table
+A[u] + B[v] per camera, so a fixed camera pays the broadcast once. Inputs are assumed
+validated by the caller.
 """
 from __future__ import annotations
+
+import threading
+from collections import OrderedDict
 
 import numpy as np
 
@@ -51,3 +56,36 @@ class PixelFunctionals:
         out *= depth_flat[idx]
         out += c0
         return out
+
+
+# ------------------------------------------------------------------ table cache
+
+#: Cached per-camera tables (each H x W float32: 1.2 MB for 640 x 480).
+_TABLE_CACHE_SIZE = 24
+_tables: OrderedDict = OrderedDict()
+_tables_lock = threading.Lock()
+
+
+def pixel_table(K: np.ndarray, cam_to_world: np.ndarray, shape: tuple[int, int],
+                w: tuple[float, float, float], c: float) -> tuple[np.ndarray, np.float32]:
+    """(F, c0) with F the flat (H*W,) float32 table of A[u] + B[v] and the constant c0,
+    so that the functional at pixel i with depth d is d * F[i] + c0.
+
+    Memoised on (K, pose, shape, w, c): a fixed camera builds its tables once. The
+    returned table is shared and read-only.
+    """
+    key = (np.asarray(K, np.float64).tobytes(), np.asarray(cam_to_world, np.float64).tobytes(), tuple(shape),
+           tuple(float(q) for q in w), float(c))
+    with _tables_lock:
+        hit = _tables.get(key)
+        if hit is not None:
+            _tables.move_to_end(key)
+            return hit
+    col, row, c0 = PixelFunctionals(K, cam_to_world, shape).terms(w, c)
+    table = np.add(col[None, :], row[:, None]).ravel()
+    table.flags.writeable = False
+    with _tables_lock:
+        _tables[key] = (table, c0)
+        while len(_tables) > _TABLE_CACHE_SIZE:
+            _tables.popitem(last=False)
+    return table, c0

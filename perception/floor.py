@@ -10,6 +10,8 @@ at the price of trusting that the bin floor really is flat and level at z_min.
 from __future__ import annotations
 
 import math
+import threading
+from collections import OrderedDict
 
 import numpy as np
 
@@ -77,7 +79,46 @@ def _fit_floor_plane(bg: CameraView, bounds: Bounds, inner_fraction: float, stri
     return coef
 
 
-def floor_correction(background: CameraView, bounds: Bounds, **fit_options) -> np.ndarray | None:
+#: Entries of the floor-fit cache (one per camera and background capture in use).
+_FIT_CACHE_SIZE = 32
+_fit_cache: OrderedDict = OrderedDict()
+_fit_lock = threading.Lock()
+
+
+def _fit_key(bg: CameraView, bounds: Bounds, inner_fraction: float, stride: int) -> tuple:
+    """Everything `_fit_floor_plane` reads: the stride-grid depth samples, K, pose, bounds."""
+    samples = np.ascontiguousarray(bg.depth[::stride, ::stride]).tobytes()
+    return (samples, bg.depth.shape, np.asarray(bg.K, np.float64).tobytes(),
+            np.asarray(bg.cam_to_world, np.float64).tobytes(), bounds.x, bounds.y, bounds.z,
+            float(inner_fraction), int(stride))
+
+
+def _cached_floor_correction(bg: CameraView, bounds: Bounds, inner_fraction: float = 0.6,
+                             stride: int = 8) -> np.ndarray | None:
+    """`floor_correction` on validated inputs, memoised on exactly the data the fit reads.
+
+    The plane fit only looks at the background's depth on the `stride` grid (4800
+    samples for 640 x 480 at stride 8), its K and pose, and the bounds; the cache key is
+    those bytes, so a changed background or pose can never reuse a stale correction,
+    and the same (camera, background) pair is fitted once. About 20 us per lookup
+    against ~0.5 ms per fit.
+    """
+    key = _fit_key(bg, bounds, inner_fraction, stride)
+    with _fit_lock:
+        if key in _fit_cache:
+            _fit_cache.move_to_end(key)
+            hit = _fit_cache[key]
+            return None if hit is None else hit.copy()
+    correction = _correction_from_plane(_fit_floor_plane(bg, bounds, inner_fraction, stride), bounds)
+    with _fit_lock:
+        _fit_cache[key] = correction
+        while len(_fit_cache) > _FIT_CACHE_SIZE:
+            _fit_cache.popitem(last=False)
+    return None if correction is None else correction.copy()
+
+
+def floor_correction(background: CameraView, bounds: Bounds, inner_fraction: float = 0.6,
+                     stride: int = 8) -> np.ndarray | None:
     """Rigid 4x4 world correction C that puts this camera's floor at z = bounds.z[0].
 
     C rotates the fitted floor normal (-a, -b, 1) onto +z about the fitted floor point
@@ -85,8 +126,15 @@ def floor_correction(background: CameraView, bounds: Bounds, **fit_options) -> n
     a pose with it (`corrected_view`). Applying the same C to every capture of one
     camera makes its heights, suction points and bounds tests agree with the bin's
     recorded position. None when `estimate_floor_plane` finds too little floor.
+    Memoised per (camera, background): see `_cached_floor_correction`.
     """
-    return _correction_from_plane(estimate_floor_plane(background, bounds, **fit_options), bounds)
+    bounds = validate_bounds(bounds)
+    bg = validate_view(background, "background")
+    if isinstance(stride, bool) or int(stride) != stride or stride < 1:
+        raise PerceptionInputError(f"stride: expected a positive integer, got {stride}")
+    if not 0 < inner_fraction <= 1:
+        raise PerceptionInputError(f"inner_fraction: expected a value in (0, 1], got {inner_fraction}")
+    return _cached_floor_correction(bg, bounds, float(inner_fraction), int(stride))
 
 
 def _correction_from_plane(plane: np.ndarray | None, bounds: Bounds) -> np.ndarray | None:

@@ -309,7 +309,12 @@ def load_depth_png(path: str | Path, scale: float = ARC_DEPTH_SCALE) -> np.ndarr
 
 def load_matrix(path: str | Path, shape: tuple[int, ...]) -> np.ndarray:
     """Read a whitespace-separated matrix text file and check its shape."""
-    arr = np.loadtxt(str(path), dtype=np.float64, ndmin=2)
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"missing matrix file {path}")
+    try:
+        arr = np.loadtxt(str(path), dtype=np.float64, ndmin=2)
+    except ValueError as exc:
+        raise PerceptionInputError(f"{path}: expected a {shape} matrix of numbers ({exc})") from exc
     if arr.size == int(np.prod(shape)) and arr.shape != shape:
         arr = arr.reshape(shape)
     if arr.shape != tuple(shape):
@@ -349,20 +354,75 @@ def load_arc_view(
             K_path = found[0]
     else:
         K_path = folder / K_file
+    pose_path = None
     if pose_file is None:
         cand = folder / f"camera-{idx}.pose.txt" if idx is not None else None
-        pose = load_matrix(cand, (4, 4)) if cand is not None and cand.exists() else np.eye(4)
+        if cand is not None and (cand.exists() or K_path.name == f"camera-{idx}.intrinsics.txt"):
+            # A calibrated camera of the multi-view layout: its pose is required, never
+            # silently the identity.
+            if not cand.exists():
+                raise FileNotFoundError(f"{folder}: missing {cand.name} (pose of camera {idx}, needed for {stem!r})")
+            pose_path = cand
     else:
-        pose = load_matrix(folder / pose_file, (4, 4))
+        pose_path = folder / pose_file
+    pose = np.eye(4) if pose_path is None else load_matrix(pose_path, (4, 4))
+    for suffix in (".color.png", ".depth.png"):
+        if not (folder / f"{stem}{suffix}").is_file():
+            raise FileNotFoundError(f"{folder}: missing {stem}{suffix}")
     color = load_color_png(folder / f"{stem}.color.png")
     depth = load_depth_png(folder / f"{stem}.depth.png")
+    if color.shape[:2] != depth.shape:
+        raise PerceptionInputError(
+            f"{folder / stem}: colour {color.shape[:2]} and depth {depth.shape} images differ in size"
+        )
     view = CameraView(color=color, depth=depth, K=load_matrix(K_path, (3, 3)), cam_to_world=pose)
-    return validate_view(view, f"{folder / stem}")
+    try:
+        return validate_view(view, f"{folder / stem}")
+    except PerceptionInputError as exc:  # say which file the bad matrix came from
+        source = {"cam_to_world": pose_path, ".K": K_path}
+        for key, path in source.items():
+            if key in str(exc) and path is not None:
+                raise PerceptionInputError(f"{exc} (read from {path})") from exc
+        raise
+
+
+def load_arc_scene(folder: str | Path, cameras: int = 2) -> tuple[list[CameraView], list[CameraView], Bounds]:
+    """(views, backgrounds, bounds) of an ARC multi-view bin folder (the `two-view-bin` layout).
+
+    Expects, for every camera N < `cameras`: input-N.{color,depth}.png,
+    background-N.{color,depth}.png, camera-N.intrinsics.txt, camera-N.pose.txt, and
+    bin-position.txt. Every missing file is named in one FileNotFoundError; a file that
+    is there but malformed raises PerceptionInputError naming it.
+    """
+    folder = Path(folder)
+    if isinstance(cameras, bool) or int(cameras) != cameras or cameras < 1:
+        raise PerceptionInputError(f"cameras: expected a positive integer, got {cameras}")
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: not a directory")
+    needed = ["bin-position.txt"]
+    for n in range(int(cameras)):
+        needed += [f"input-{n}.color.png", f"input-{n}.depth.png", f"background-{n}.color.png",
+                   f"background-{n}.depth.png", f"camera-{n}.intrinsics.txt", f"camera-{n}.pose.txt"]
+    missing = [name for name in needed if not (folder / name).is_file()]
+    if missing:
+        raise FileNotFoundError(f"{folder}: missing {', '.join(missing)}")
+    views = [load_arc_view(folder, f"input-{n}") for n in range(int(cameras))]
+    backgrounds = [load_arc_view(folder, f"background-{n}") for n in range(int(cameras))]
+    for n, (v, b) in enumerate(zip(views, backgrounds)):
+        if v.depth.shape != b.depth.shape:
+            raise PerceptionInputError(f"{folder}: input-{n} {v.depth.shape} and background-{n} {b.depth.shape} differ in size")
+    return views, backgrounds, arc_bin_bounds(load_arc_bin_position(folder))
 
 
 def load_arc_bin_position(folder: str | Path, file: str = "bin-position.txt") -> np.ndarray:
     """World (x, y, z) of the bin's bottom centre, from the ARC `bin-position.txt`."""
-    arr = np.loadtxt(str(Path(folder) / file), dtype=np.float64).reshape(-1)
+    path = Path(folder) / file
+    if not path.is_file():
+        raise FileNotFoundError(f"{Path(folder)}: missing {file}")
+    try:
+        arr = np.loadtxt(str(path), dtype=np.float64).reshape(-1)
+    except ValueError as exc:
+        raise PerceptionInputError(f"{path}: expected 'x y z' numbers ({exc})") from exc
     if arr.shape != (3,) or not np.isfinite(arr).all():
         raise PerceptionInputError(f"{file}: expected 'x y z', got {arr.tolist()}")
     return arr

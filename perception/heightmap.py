@@ -25,14 +25,30 @@ Exact rules (see docs/perception.md):
   [0, z_max - z_min].
 * colour of a cell = colour of the highest valid point (any view, foreground or not)
   landing in it; cells no view observed are black.
-* missing depth: pixels with depth 0 over a valid background depth are projected at the
-  background's depth; cells they land in that *no* view observed (and that survive the
-  blob filter) are `filled` with `fill_missing_height` (3 cm, as in the paper: the
-  transparent or black object is assumed to be there but low).
+* missing depth: pixels with depth 0 over a valid background depth whose colour differs
+  from the background (the colour rule; `fill_requires_color=False` drops that
+  condition) are projected at the background's depth; cells they land in that *no*
+  view observed (and that survive the blob filter) are `filled` with
+  `fill_missing_height` (3 cm, as in the paper: the transparent or black object is
+  assumed to be there but low). A dropout whose colour did not change is sensor noise
+  (reflections, projector shadows), not an object.
+
+Implementation (vectorised, no Python loop over pixels): per camera and grid, cached
+tables give each pixel's column, row and height as d * F[i] + c and the interval of
+depths lo[i] < d < hi[i] for which its point lands in the grid, so selecting the
+in-grid pixels is two comparisons; per-cell maxima use np.maximum.at on an integer key
+(height in micrometres << pixel bits | pixel) that also picks the colour; image-sized
+temporaries live in per-thread scratch buffers; the floor fit is cached per
+(camera, background). `perception.reference.fuse_heightmap_reference` is the plain
+version the tests and benchmarks compare against.
 """
 from __future__ import annotations
 
 import math
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -40,9 +56,9 @@ import cv2
 import numpy as np
 
 from perception.errors import PerceptionInputError
-from perception._linear import PixelFunctionals
-from perception.floor import _correction_from_plane, _fit_floor_plane, _with_pose
-from perception.geometry import validate_bounds, validate_view
+from perception._linear import pixel_table
+from perception.floor import _cached_floor_correction, _with_pose
+from perception.geometry import MAX_PLAUSIBLE_DEPTH_M, validate_bounds, validate_view
 from perception.types import Bounds, CameraView, Heightmap
 
 #: Defaults of the original ARC code.
@@ -100,9 +116,9 @@ def foreground_mask(
 
 # ----------------------------------------------------------------------- fusion
 
-#: Colour ranking key: height quantised to 0.1 mm in the high bits, pixel in the low.
-_KEY_SCALE = 1e4
-_KEY_OFFSET = 1 << 17  # heights within +-13 m of the floor rank correctly
+#: Colour ranking key: height quantised to 1 um in the high bits, pixel in the low.
+_KEY_SCALE = 1e6
+_KEY_OFFSET = 1 << 31  # heights within +-2 km of the floor rank correctly
 
 
 def _grid_shape(bounds: Bounds, resolution: float) -> tuple[int, int]:
@@ -119,29 +135,127 @@ def _cell_functionals(bounds: Bounds, res: float) -> tuple[tuple, tuple]:
     return ((inv, 0.0, 0.0), -bounds.x[0] * inv), ((0.0, inv, 0.0), -bounds.y[0] * inv)
 
 
-def _in_grid(fc: np.ndarray, fr: np.ndarray, ok: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Flat indices of entries with `ok` whose (fc, fr) lies in the grid, and their cells.
+@dataclass(frozen=True)
+class _GridTables:
+    """Per-camera, per-grid tables (flat, H*W float32), built once and cached.
 
-    Cell (row, col) covers x in [x0 + col res, x0 + (col + 1) res), same for y / row.
-    `0 <= f < n` is tested on the float32 bit patterns as uint32: non-negative floats
-    order like their bits, negative ones (sign bit set) and NaN compare above any
-    finite bound, so one comparison replaces two. `ok` is overwritten.
+    Pixel i at depth d has fractional column d * Fc[i] + cc, row d * Fr[i] + cr and
+    height d * Fh[i] + ch. Its point lands in the grid exactly when lo[i] < d < hi[i]:
+    each fractional index is linear in d, so "0 <= index < n" is an interval of depths,
+    and testing the depth against two precomputed bounds replaces computing both
+    indices over the whole image.
+    """
+
+    Fc: np.ndarray
+    cc: np.float32
+    Fr: np.ndarray
+    cr: np.float32
+    Fh: np.ndarray
+    ch: np.float32
+    lo: np.ndarray
+    hi: np.ndarray
+    reach: float  # bound on |height| of any valid pixel: |ch| + max depth x max |Fh|
+
+
+_GRID_TABLE_CACHE_SIZE = 8  # ~6 MB each for 640 x 480
+_grid_tables_cache: OrderedDict = OrderedDict()
+_grid_tables_lock = threading.Lock()
+
+
+def _depth_window(F: np.ndarray, c: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Float64 (lo, hi) with 0 < F d + c < n  <=>  lo < d < hi (F = 0: all or nothing)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = (0.0 - c) / F
+        b = (n - c) / F
+    lo = np.where(F > 0, a, np.where(F < 0, b, -np.inf))
+    hi = np.where(F > 0, b, np.where(F < 0, a, np.inf))
+    if not 0.0 <= c < n:  # F == 0 and the constant is outside: never in the grid
+        flat = F == 0
+        lo[flat], hi[flat] = np.inf, -np.inf
+    return lo, hi
+
+
+def _grid_tables(view: CameraView, bounds: Bounds, resolution: float, shape: tuple[int, int]) -> _GridTables:
+    hw = view.depth.shape
+    key = (np.asarray(view.K, np.float64).tobytes(), np.asarray(view.cam_to_world, np.float64).tobytes(), hw,
+           bounds.x, bounds.y, bounds.z, float(resolution))
+    with _grid_tables_lock:
+        hit = _grid_tables_cache.get(key)
+        if hit is not None:
+            _grid_tables_cache.move_to_end(key)
+            return hit
+    col_f, row_f = _cell_functionals(bounds, resolution)
+    Fc, cc = pixel_table(view.K, view.cam_to_world, hw, *col_f)
+    Fr, cr = pixel_table(view.K, view.cam_to_world, hw, *row_f)
+    Fh, ch = pixel_table(view.K, view.cam_to_world, hw, (0.0, 0.0, 1.0), -bounds.z[0])
+    lo_c, hi_c = _depth_window(Fc.astype(np.float64), float(cc), shape[1])
+    lo_r, hi_r = _depth_window(Fr.astype(np.float64), float(cr), shape[0])
+    lo = np.maximum(np.maximum(lo_c, lo_r), 0.0).astype(np.float32)
+    hi = np.minimum(hi_c, hi_r)
+    hi = np.where(hi > 0, np.minimum(hi, 1e30), 0.0).astype(np.float32)  # empty windows: d < 0 never holds
+    for a in (lo, hi):
+        a.flags.writeable = False
+    reach = abs(float(ch)) + MAX_PLAUSIBLE_DEPTH_M * float(np.abs(Fh).max())
+    tables = _GridTables(Fc, cc, Fr, cr, Fh, ch, lo, hi, reach)
+    with _grid_tables_lock:
+        _grid_tables_cache[key] = tables
+        while len(_grid_tables_cache) > _GRID_TABLE_CACHE_SIZE:
+            _grid_tables_cache.popitem(last=False)
+    return tables
+
+
+def _cells_at(t: _GridTables, sel: np.ndarray, d_sel: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Flat int32 cell index of the in-grid pixels `sel` (depths `d_sel`).
+
+    floor of the fractional indices (truncation: they are > -1 even after float32
+    rounding, as the depth window keeps them >= 0 in exact arithmetic), clamped at the
+    top (in float: min with a float scalar is several times faster than with an int
+    one) so that a point within rounding of the far edge lands in the edge cell.
     """
     rows, cols = shape
-    tmp = np.less(fc.view(np.uint32), np.float32(cols).view(np.uint32))
-    ok &= tmp
-    np.less(fr.view(np.uint32), np.float32(rows).view(np.uint32), out=tmp)
-    ok &= tmp
-    sel = np.flatnonzero(ok)
-    c = fc.ravel()[sel].astype(np.intp)
-    r = fr.ravel()[sel].astype(np.intp)
-    r *= cols
-    r += c
-    return sel, r
+    k = sel.size
+    f = _take(t.Fr, sel, "g")
+    f *= d_sel
+    f += t.cr
+    cell = _scratch.get("cell", k, np.int32)
+    np.minimum(f, np.float32(rows - 0.5), out=f)
+    np.copyto(cell, f, casting="unsafe")  # truncation: >= 0, as f > -1 up to rounding
+    cell *= cols
+    f = _take(t.Fc, sel, "g")
+    f *= d_sel
+    f += t.cc
+    ci = _scratch.get("ci", k, np.int32)
+    np.minimum(f, np.float32(cols - 0.5), out=f)
+    np.copyto(ci, f, casting="unsafe")
+    cell += ci
+    return cell
 
 
-def _same_camera(a: CameraView, b: CameraView) -> bool:
-    return bool(np.array_equal(a.K, b.K) and np.array_equal(a.cam_to_world, b.cam_to_world))
+class _Scratch(threading.local):
+    """Per-thread reusable work buffers for the image-sized temporaries of the fusion.
+
+    A fresh 1.2 MB array costs its page faults on first touch, about a third of the
+    fusion's time when every temporary is new; reusing a few buffers per thread avoids
+    that. Nothing a public function returns is a scratch buffer.
+    """
+
+    def __init__(self) -> None:
+        self.bufs: dict[str, np.ndarray] = {}
+
+    def get(self, name: str, n: int, dtype) -> np.ndarray:
+        buf = self.bufs.get(name)
+        if buf is None or buf.size < n or buf.dtype != dtype:
+            buf = np.empty(max(n, 1), dtype)
+            self.bufs[name] = buf
+        return buf[:n]
+
+
+_scratch = _Scratch()
+
+
+def _take(a: np.ndarray, idx: np.ndarray, name: str) -> np.ndarray:
+    """a[idx] into a scratch buffer (np.take in clip mode is ~2x faster than a[idx])."""
+    return np.take(a, idx, mode="clip", out=_scratch.get(name, idx.size, a.dtype))
 
 
 def _drop_small_blobs(mask: np.ndarray, min_cells: int) -> np.ndarray:
@@ -151,7 +265,7 @@ def _drop_small_blobs(mask: np.ndarray, min_cells: int) -> np.ndarray:
     _, labels, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
     big = stats[:, cv2.CC_STAT_AREA] >= min_cells
     big[0] = False
-    return big[labels]
+    return np.take(big, labels)
 
 
 def _check_inputs(views, backgrounds, bounds, resolution, fill_missing_height, min_blob_cells, floor_margin,
@@ -184,68 +298,137 @@ def _check_inputs(views, backgrounds, bounds, resolution, fill_missing_height, m
 
 
 @dataclass
-class _ViewSplat:
-    """One view's contribution to the grid, before fusion (all flat, n_cells long)."""
+class _Grid:
+    """The fused accumulators, all flat over the n_cells grid cells."""
 
-    observed: np.ndarray  # bool: a valid point landed here
-    top_key: np.ndarray  # int64: (quantised height << pix_bits) | global pixel, -1 if none
-    height: np.ndarray  # float32: highest foreground point, 0 outside kept blobs
-    foreground: np.ndarray  # bool: foreground cells after blob removal
-    missing: np.ndarray  # bool: missing-depth pixels projected here
+    top_key: np.ndarray  # int64: max over all views' points of (quantised height << bits) | pixel; -1 none
+    height: np.ndarray  # float32: max over views of the kept foreground height
+    foreground: np.ndarray  # bool: union of the views' kept foreground cells
+    missing: np.ndarray  # bool: some view's missing-depth pixel projects here
 
 
-def _splat_view(view: CameraView, bg: CameraView | None, bounds: Bounds, shape: tuple[int, int], resolution: float,
-                pix_offset: int, pix_bits: int, level_floor: bool, floor_margin: float, t_color: int,
-                depth_threshold: float, min_blob_cells: int) -> _ViewSplat:
+def _color_changed_flat(color: np.ndarray, bg_color: np.ndarray, t: int, hw: tuple[int, int]) -> np.ndarray:
+    """Flat bool, True where some channel differs by >= t (the colour rule).
+
+    absdiff, then per channel 255 if >= t, then RGB -> grey: a grey value is non-zero
+    exactly when one channel is (OpenCV's fixed-point weights give 255 x 0.114 = 29 for
+    blue alone), then 0 / 1 viewed as bool: twice as fast as `cv2.inRange` on three
+    channels (and np.flatnonzero is several times faster on bool than on uint8).
+    """
+    npx = hw[0] * hw[1]
+    diff = cv2.absdiff(color, bg_color, dst=_scratch.get("diff", 3 * npx, np.uint8).reshape(hw + (3,)))
+    cv2.threshold(diff, t - 1, 255, cv2.THRESH_BINARY, dst=diff)
+    grey = cv2.cvtColor(diff, cv2.COLOR_RGB2GRAY, dst=_scratch.get("chg", npx, np.uint8).reshape(hw))
+    cv2.threshold(grey, 0, 1, cv2.THRESH_BINARY, dst=grey)
+    return grey.reshape(-1).view(bool)
+
+
+def _splat_view(grid: _Grid, view: CameraView, bg: CameraView | None, bounds: Bounds, shape: tuple[int, int],
+                resolution: float, pix_offset: int, pix_bits: int, level_floor: bool, floor_margin: float,
+                t_color: int, depth_threshold: float, min_blob_cells: int, fill_requires_color: bool) -> None:
+    """Add one validated view (and its background) to the grid accumulators."""
     if level_floor and bg is not None:
-        # Inputs are validated by fuse_heightmap: use the non-checking internals.
-        correction = _correction_from_plane(_fit_floor_plane(bg, bounds, 0.6, 8), bounds)
+        correction = _cached_floor_correction(bg, bounds)
         view, bg = _with_pose(view, correction), _with_pose(bg, correction)
     n_cells = shape[0] * shape[1]
-    col_f, row_f = _cell_functionals(bounds, resolution)
-    depth = view.depth
-    lin = PixelFunctionals(view.K, view.cam_to_world, depth.shape)
-    sel, cell = _in_grid(lin.full(depth, *col_f), lin.full(depth, *row_f), depth > 0, shape)
-    observed = np.zeros(n_cells, bool)
-    observed[cell] = True
+    depth = view.depth.ravel()
+    hw = view.depth.shape
+    npx = depth.size
+    t = _grid_tables(view, bounds, resolution, shape)
+    ok = np.greater(depth, t.lo, out=_scratch.get("ok", npx, bool))
+    ok &= np.less(depth, t.hi, out=_scratch.get("tmp", npx, bool))
+    sel = np.flatnonzero(ok)
+    d_sel = _take(depth, sel, "d")
+    cell = _cells_at(t, sel, d_sel, shape)
+    hs = _take(t.Fh, sel, "h")
+    hs *= d_sel
+    hs += t.ch
 
-    hs = lin.full(depth, (0.0, 0.0, 1.0), -bounds.z[0]).ravel()[sel]
-
-    # Colour ranking: one integer max per cell carries both height and pixel.
-    key = np.clip(hs * np.float32(_KEY_SCALE), -_KEY_OFFSET, _KEY_OFFSET - 1).astype(np.int64)
+    # Colour ranking: one integer max per cell carries both height and pixel; the same
+    # maximum also tells which cells were observed (top_key >= 0).
+    hq = np.multiply(hs, np.float32(_KEY_SCALE), out=_scratch.get("hq", sel.size, np.float32))
+    if t.reach * _KEY_SCALE >= _KEY_OFFSET:  # only for absurd poses: keep the key in range
+        np.clip(hq, -_KEY_OFFSET, _KEY_OFFSET - 1, out=hq)
+    key = _scratch.get("key", sel.size, np.int64)
+    np.copyto(key, hq, casting="unsafe")
     key += _KEY_OFFSET
     key <<= pix_bits
-    key |= sel + pix_offset
-    top_key = np.full(n_cells, -1, np.int64)
-    np.maximum.at(top_key, cell, key)
+    key |= sel
+    if pix_offset:
+        key += pix_offset
+    np.maximum.at(grid.top_key, cell, key)
 
     # Foreground points: the ARC colour-or-depth rule, or height above the margin.
+    k = sel.size
+    fgp = _scratch.get("fgp", k, bool)
     if bg is not None:
-        # Colour rule on the image (cheap uint8), depth rule only at the selected points.
-        fgp = _color_changed(view.color, bg.color, t_color).ravel()[sel]
-        fgp |= _depth_changed(depth.ravel()[sel], bg.depth.ravel()[sel], depth_threshold)
-        fgp &= hs > 0
+        changed = _color_changed_flat(view.color, bg.color, t_color, hw)
+        np.take(changed, sel, mode="clip", out=fgp)
+        b_sel = _take(bg.depth.ravel(), sel, "b")
+        dd = np.subtract(d_sel, b_sel, out=_scratch.get("dd", k, np.float32))
+        np.abs(dd, out=dd)
+        tmp = _scratch.get("tmpk", k, bool)
+        tmp2 = _scratch.get("tmpk2", k, bool)
+        np.greater(dd, np.float32(depth_threshold), out=tmp)
+        tmp &= np.not_equal(b_sel, np.float32(0.0), out=tmp2)
+        fgp |= tmp
+        fgp &= np.greater(hs, np.float32(0.0), out=tmp)
     else:
-        fgp = hs > np.float32(floor_margin)
-    fcell = cell[fgp]
+        np.greater(hs, np.float32(floor_margin), out=fgp)
     height = np.zeros(n_cells, np.float32)
-    np.maximum.at(height, fcell, hs[fgp])
-    fg = np.zeros(n_cells, bool)
-    fg[fcell] = True
-    fg = _drop_small_blobs(fg.reshape(shape), min_blob_cells).ravel()
-    height[~fg] = 0.0
+    np.maximum.at(height, cell[fgp], hs[fgp])
+    fg = _drop_small_blobs((height > 0).reshape(shape), min_blob_cells).ravel()
+    np.multiply(height, fg, out=height)  # 0 outside the kept blobs
+    np.maximum(grid.height, height, out=grid.height)
+    grid.foreground |= fg
 
-    # Missing depth over a valid background, projected at the background's depth.
-    missing = np.zeros(n_cells, bool)
+    # Missing depth over a valid background (and, by default, a changed colour),
+    # projected at the background's depth.
     if bg is not None:
-        gap = np.flatnonzero((depth == 0) & (bg.depth > 0))
-        if gap.size:
-            blin = lin if _same_camera(view, bg) else PixelFunctionals(bg.K, bg.cam_to_world, depth.shape)
-            bflat = bg.depth.ravel()
-            _, mcell = _in_grid(blin.at(bflat, gap, *col_f), blin.at(bflat, gap, *row_f),
-                                np.ones(gap.size, bool), shape)
-            missing[mcell] = True
-    return _ViewSplat(observed, top_key, height, fg, missing)
+        bd = bg.depth.ravel()
+        if fill_requires_color:
+            # Colour-changed pixels are few: select them first, then test the depths there.
+            gi = np.flatnonzero(changed)
+            gi = gi[(np.take(depth, gi, mode="clip") == 0) & (np.take(bd, gi, mode="clip") > 0)]
+        else:
+            gap = np.equal(depth, 0.0, out=_scratch.get("gap", npx, bool))
+            gap &= np.greater(bd, 0.0, out=_scratch.get("gtmp", npx, bool))
+            gi = np.flatnonzero(gap)
+        if gi.size:
+            if bg.cam_to_world is not view.cam_to_world and not (
+                np.array_equal(bg.K, view.K) and np.array_equal(bg.cam_to_world, view.cam_to_world)
+            ):
+                t = _grid_tables(bg, bounds, resolution, shape)
+            g_d = _take(bd, gi, "gd")
+            inside = (g_d > _take(t.lo, gi, "glo")) & (g_d < _take(t.hi, gi, "ghi"))
+            gi, g_d = gi[inside], g_d[inside]
+            grid.missing[_cells_at(t, gi, g_d, shape)] = True
+
+
+#: With threads > 1, views are splatted on a small shared thread pool (numpy and OpenCV
+#: release the GIL in their loops); recreated after a fork, whose child has none of the
+#: parent's threads. Off by default: on the shared 2-core VM two threads gain ~15 % when
+#: the second core is idle and lose as much (with long tails) when it is not.
+_POOL: ThreadPoolExecutor | None = None
+_POOL_PID = 0
+_POOL_LOCK = threading.Lock()
+MAX_THREADS = 4
+
+
+def _workers(n_views: int, threads: int | None) -> int:
+    if threads is None:
+        env = os.environ.get("PICKFIRST_FUSION_THREADS", "").strip()
+        threads = int(env) if env.isdigit() and int(env) > 0 else 1
+    return max(1, min(n_views, int(threads), MAX_THREADS))
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    global _POOL, _POOL_PID
+    with _POOL_LOCK:
+        if _POOL is None or _POOL_PID != os.getpid() or _POOL._max_workers < workers:
+            _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="perception-fuse")
+            _POOL_PID = os.getpid()
+        return _POOL
 
 
 def fuse_heightmap(
@@ -260,6 +443,8 @@ def fuse_heightmap(
     floor_margin: float = 0.01,
     color_threshold: float = COLOR_THRESHOLD,
     depth_threshold: float = DEPTH_THRESHOLD,
+    fill_requires_color: bool = True,
+    threads: int | None = None,
 ) -> Heightmap:
     """Fuse registered RGB-D views into one top-down heightmap over `bounds`.
 
@@ -267,10 +452,16 @@ def fuse_heightmap(
     background subtraction: then points more than `floor_margin` above the floor are
     foreground and missing depth is not filled. `level_floor` (default on; needs
     backgrounds) first corrects each camera's pose so that the floor of its own
-    empty-bin capture lies at z_min (`perception.floor.floor_correction`), so cameras
-    whose calibrations disagree on the floor still agree on object heights; off gives
-    the original height = z - z_min with the poses as given. Exact rules in the
-    module docstring.
+    empty-bin capture lies at z_min (`perception.floor.floor_correction`, fitted once
+    per camera and background and cached), so cameras whose calibrations disagree on
+    the floor still agree on object heights; off gives the original height =
+    z - z_min with the poses as given. Missing depth is filled at
+    `fill_missing_height` where no view observed the cell and a view lost depth over
+    its background there, on pixels whose colour differs from the background
+    (`fill_requires_color`, default; False fills every dropout). `threads` > 1
+    processes the views on that many threads (default: $PICKFIRST_FUSION_THREADS, else
+    1; at most 4 and one per view); the result does not depend on it. Exact rules in
+    the module docstring.
     """
     bounds, pairs, t_color = _check_inputs(
         views, backgrounds, bounds, resolution, fill_missing_height, min_blob_cells, floor_margin,
@@ -281,41 +472,61 @@ def fuse_heightmap(
     z_range = bounds.z[1] - bounds.z[0]
     offsets = np.cumsum([0] + [v.depth.size for v, _ in pairs])
     pix_bits = int(offsets[-1]).bit_length()
+    if pix_bits > 30:
+        raise PerceptionInputError(f"views: {int(offsets[-1])} pixels in all is more than the fusion supports (2^30)")
+    def new_grid() -> _Grid:
+        return _Grid(top_key=np.full(n_cells, -1, np.int64), height=np.zeros(n_cells, np.float32),
+                     foreground=np.zeros(n_cells, bool), missing=np.zeros(n_cells, bool))
 
-    def splat(i: int) -> _ViewSplat:
+    def splat(i: int, grid: _Grid) -> _Grid:
         view, bg = pairs[i]
-        return _splat_view(view, bg, bounds, shape, float(resolution), int(offsets[i]), pix_bits, level_floor,
-                           float(floor_margin), t_color, float(depth_threshold), int(min_blob_cells))
+        _splat_view(grid, view, bg, bounds, shape, float(resolution), int(offsets[i]), pix_bits, bool(level_floor),
+                    float(floor_margin), t_color, float(depth_threshold), int(min_blob_cells),
+                    bool(fill_requires_color))
+        return grid
 
-    splats = [splat(i) for i in range(len(pairs))]
-    height, observed, missing, top_key = splats[0].height, splats[0].observed, splats[0].missing, splats[0].top_key
-    foreground = splats[0].foreground
-    for sp in splats[1:]:
-        np.maximum(height, sp.height, out=height)
-        np.maximum(top_key, sp.top_key, out=top_key)
-        observed |= sp.observed
-        missing |= sp.missing
-        foreground |= sp.foreground
+    if threads is not None and (isinstance(threads, bool) or int(threads) != threads or threads < 1):
+        raise PerceptionInputError(f"threads: expected None or a positive integer, got {threads}")
+    workers = _workers(len(pairs), threads)
+    if workers > 1:
+        grids = list(_pool(workers).map(lambda i: splat(i, new_grid()), range(len(pairs))))
+        grid = grids[0]
+        for g in grids[1:]:
+            np.maximum(grid.top_key, g.top_key, out=grid.top_key)
+            np.maximum(grid.height, g.height, out=grid.height)
+            grid.foreground |= g.foreground
+            grid.missing |= g.missing
+    else:
+        grid = new_grid()
+        for i in range(len(pairs)):
+            splat(i, grid)
 
-    # Colour of each cell's highest point, gathered once per cell.
-    color = np.zeros((n_cells, 3), np.uint8)
-    seen = np.flatnonzero(top_key >= 0)
-    winner = top_key[seen] & ((1 << pix_bits) - 1)
+    # Colour of each cell's highest point: the views' images laid end to end in one
+    # buffer, one gather per channel at the winning global pixels.
+    observed = grid.top_key >= 0
+    seen = np.flatnonzero(observed)
+    winner = grid.top_key[seen]
+    winner &= (1 << pix_bits) - 1
+    winner *= 3
+    rgb = _scratch.get("rgb", 3 * int(offsets[-1]), np.uint8)
     for i, (view, _) in enumerate(pairs):
-        mine = (winner >= offsets[i]) & (winner < offsets[i + 1])
-        cells, pix = seen[mine], winner[mine] - offsets[i]
-        flat = view.color.reshape(-1, 3)
-        for ch in range(3):  # three 1-D gathers beat one gather of 3-byte rows
-            color[cells, ch] = flat[pix, ch]
+        np.copyto(rgb[3 * offsets[i]: 3 * offsets[i + 1]], view.color.reshape(-1))
+    planes = []
+    for ch in range(3):
+        plane = np.zeros(n_cells, np.uint8)
+        plane[seen] = np.take(rgb, winner + ch, mode="clip")
+        planes.append(plane.reshape(shape))
+    color = cv2.merge(planes)
 
+    height = grid.height
     np.clip(height, 0.0, z_range, out=height)
-    filled = _drop_small_blobs((missing & ~observed).reshape(shape), int(min_blob_cells))
+    filled = _drop_small_blobs((grid.missing & ~observed).reshape(shape), int(min_blob_cells))
     height = height.reshape(shape)
     height[filled] = min(float(fill_missing_height), z_range)
     return Heightmap(
-        color=color.reshape(shape + (3,)),
+        color=color,
         height=height,
-        foreground=foreground.reshape(shape),
+        foreground=grid.foreground.reshape(shape),
         observed=observed.reshape(shape),
         filled=filled,
         bounds=bounds,

@@ -20,6 +20,10 @@ package ships. Steps (see docs/perception.md for the exact rules):
 Proposals are local maxima of the affordance (dilation peak test plus greedy distance
 suppression), typed suction-down when the world normal is within 40 degrees of +z
 (the cup approaches from above), suction-side otherwise.
+
+`heightmap_suction` runs the same baseline on a fused heightmap, whose filled
+missing-depth cells give objects without depth (transparent, black) suction points
+that no camera view can give them.
 """
 from __future__ import annotations
 
@@ -33,7 +37,7 @@ from perception.errors import PerceptionInputError
 from perception.geometry import normalized_rays, validate_bounds, validate_mask, validate_view
 from perception.heightmap import foreground_mask
 from perception.normals import normals_from_planes
-from perception.types import SUCTION_DOWN, SUCTION_SIDE, Bounds, CameraView, SuctionProposal
+from perception.types import SUCTION_DOWN, SUCTION_SIDE, Bounds, CameraView, Heightmap, SuctionProposal
 
 #: Window of the normal-variance filter (pixels), as the original.
 VARIANCE_WINDOW = 25
@@ -41,6 +45,13 @@ VARIANCE_WINDOW = 25
 SMOOTH_SIGMA = 7.0
 #: Maximum angle between the world normal and +z for a suction-down approach.
 DOWN_ANGLE = math.radians(40.0)
+#: Heightmap suction: variance window and blur in cells. At 2 mm, 15 cells = 3 cm and
+#: sigma 4 = 0.8 cm: the footprint of the camera-view defaults (25 px, 7 px at
+#: 0.9-1.3 mm per pixel on the ARC bin floor: 2.3-3.2 cm and 0.7-0.9 cm).
+HEIGHTMAP_WINDOW = 15
+HEIGHTMAP_SIGMA = 4.0
+#: `SuctionProposal.view` of proposals made on a heightmap rather than a camera view.
+HEIGHTMAP_VIEW = -1
 
 
 @dataclass
@@ -70,10 +81,7 @@ def suction_affordance(
     miscalibrated camera first with `perception.floor.corrected_view`.
     """
     view = validate_view(view, "view")
-    if int(window) != window or window < 3 or window % 2 == 0:
-        raise PerceptionInputError(f"window: expected an odd integer >= 3, got {window}")
-    if not (np.isfinite(sigma) and sigma >= 0):
-        raise PerceptionInputError(f"sigma: expected a non-negative blur in pixels, got {sigma}")
+    _check_window(window, sigma)
     shape = view.depth.shape
     if foreground is not None:
         fg = validate_mask(foreground, shape, "foreground")
@@ -88,12 +96,26 @@ def suction_affordance(
     x, y = d * xn, d * yn  # 0 where depth is 0: the planar routines take zeros + a mask
     nx, ny, nz, has_normal = normals_from_planes(x, y, d, has_depth)
     valid = fg & has_normal
-    vf = valid.astype(np.float32)
-
     # Local spread of the normal map (0 outside the valid foreground, as the original).
+    aff = _variance_affordance((nx, ny, nz), valid, int(window), float(sigma))
+
+    R = view.cam_to_world[:3, :3]
+    t = view.cam_to_world[:3, 3]
+    points_world = _rotate_planes(R, (x, y, d), t)
+    points_world[~has_depth] = np.nan
+    normals_world = _rotate_planes(R, (nx, ny, nz))
+    normals_world[~has_normal] = np.nan
+    return SuctionMap(affordance=aff, normals_world=normals_world, points_world=points_world, valid=valid)
+
+
+def _variance_affordance(normals: tuple[np.ndarray, np.ndarray, np.ndarray], valid: np.ndarray, window: int,
+                         sigma: float) -> np.ndarray:
+    """Steps 2-4 of the baseline: 1 - normalised local spread of the normal map, blurred."""
+    shape = valid.shape
+    vf = valid.astype(np.float32)
     k = (int(window), int(window))
     s = np.zeros(shape, np.float32)
-    for n in (nx, ny, nz):
+    for n in normals:
         n = n * vf
         mean = cv2.boxFilter(n, -1, k, borderType=cv2.BORDER_REFLECT)
         var = cv2.boxFilter(n * n, -1, k, borderType=cv2.BORDER_REFLECT)
@@ -109,14 +131,82 @@ def suction_affordance(
         aff = cv2.GaussianBlur(aff, (ksize, ksize), float(sigma), borderType=cv2.BORDER_REPLICATE)
         aff *= vf
     np.clip(aff, 0.0, 1.0, out=aff)
+    return aff
 
-    R = view.cam_to_world[:3, :3]
-    t = view.cam_to_world[:3, 3]
-    points_world = _rotate_planes(R, (x, y, d), t)
-    points_world[~has_depth] = np.nan
-    normals_world = _rotate_planes(R, (nx, ny, nz))
-    normals_world[~has_normal] = np.nan
-    return SuctionMap(affordance=aff, normals_world=normals_world, points_world=points_world, valid=valid)
+
+def _check_window(window: int, sigma: float) -> None:
+    if isinstance(window, bool) or int(window) != window or window < 3 or window % 2 == 0:
+        raise PerceptionInputError(f"window: expected an odd integer >= 3, got {window}")
+    if not (np.isfinite(sigma) and sigma >= 0):
+        raise PerceptionInputError(f"sigma: expected a non-negative blur in pixels, got {sigma}")
+
+
+def heightmap_suction(
+    heightmap: Heightmap,
+    *,
+    window: int = HEIGHTMAP_WINDOW,
+    sigma: float = HEIGHTMAP_SIGMA,
+    smooth_cells: int = 5,
+    baseline_cells: int = 2,
+) -> SuctionMap:
+    """The suction baseline on a fused heightmap instead of a camera view.
+
+    Objects are the heightmap's `foreground | filled` cells, so objects without depth
+    (transparent, black: filled at 3 cm by `fuse_heightmap`) get suction points too,
+    which no camera view can give them. Normals: the object heights are box-averaged
+    over object cells (`smooth_cells`), differenced over +-`baseline_cells` cells,
+    n = (-dh/dx, -dh/dy, 1) / |.|, world frame, pointing up; unknown where a tangent
+    neighbour is not an object cell. Then the same normal-variance affordance as
+    `suction_affordance`, with `window` and `sigma` in cells (defaults 15 and 4 at
+    2 mm: the footprint of the camera defaults). The map is pixel-aligned with the
+    heightmap: `suction_proposals(smap, view_index=HEIGHTMAP_VIEW)` gives proposals
+    whose `pixel` is the (col, row) heightmap cell and `position` the cell centre at
+    its height.
+    """
+    if not isinstance(heightmap, Heightmap):
+        raise PerceptionInputError(f"heightmap: expected a Heightmap, got {type(heightmap).__name__}")
+    _check_window(window, sigma)
+    for name, v in (("smooth_cells", smooth_cells), ("baseline_cells", baseline_cells)):
+        if isinstance(v, bool) or int(v) != v or v < 1:
+            raise PerceptionInputError(f"{name}: expected a positive integer, got {v}")
+    h = heightmap.height
+    if not isinstance(h, np.ndarray) or h.ndim != 2 or not np.isfinite(h).all():
+        raise PerceptionInputError("heightmap.height: expected a finite (R, C) array of metres")
+    shape = h.shape
+    obj = validate_mask(heightmap.foreground, shape, "heightmap.foreground") | validate_mask(
+        heightmap.filled, shape, "heightmap.filled")
+    h = h.astype(np.float32)
+    of = obj.astype(np.float32)
+    k = (int(smooth_cells), int(smooth_cells))
+    cnt = np.maximum(cv2.boxFilter(of, -1, k, normalize=False, borderType=cv2.BORDER_CONSTANT), 1.0)
+    hs = cv2.boxFilter(h * of, -1, k, normalize=False, borderType=cv2.BORDER_CONSTANT) / cnt
+    b = int(baseline_cells)
+    res = float(heightmap.resolution)
+    gx = np.zeros(shape, np.float32)
+    gy = np.zeros(shape, np.float32)
+    has_normal = np.zeros(shape, bool)
+    if shape[0] > 2 * b and shape[1] > 2 * b:
+        inner = (slice(b, -b), slice(b, -b))
+        gx[inner] = (hs[b:-b, 2 * b:] - hs[b:-b, : -2 * b]) / np.float32(2 * b * res)
+        gy[inner] = (hs[2 * b:, b:-b] - hs[: -2 * b, b:-b]) / np.float32(2 * b * res)
+        has_normal[inner] = (obj[inner] & obj[b:-b, 2 * b:] & obj[b:-b, : -2 * b] & obj[2 * b:, b:-b]
+                             & obj[: -2 * b, b:-b])
+    inv = 1.0 / np.sqrt(gx * gx + gy * gy + 1.0)
+    nx, ny, nz = -gx * inv, -gy * inv, inv
+    valid = obj & has_normal
+    aff = _variance_affordance((nx, ny, nz), valid, int(window), float(sigma))
+
+    rows, cols = shape
+    xs = heightmap.bounds.x[0] + (np.arange(cols, dtype=np.float32) + 0.5) * np.float32(res)
+    ys = heightmap.bounds.y[0] + (np.arange(rows, dtype=np.float32) + 0.5) * np.float32(res)
+    points = np.empty(shape + (3,), np.float32)
+    points[..., 0] = xs[None, :]
+    points[..., 1] = ys[:, None]
+    points[..., 2] = np.float32(heightmap.bounds.z[0]) + h
+    points[~obj] = np.nan
+    normals = np.stack([nx, ny, nz], axis=-1).astype(np.float32)
+    normals[~has_normal] = np.nan
+    return SuctionMap(affordance=aff, normals_world=normals, points_world=points, valid=valid)
 
 
 def _rotate_planes(R: np.ndarray, planes: tuple[np.ndarray, ...], t: np.ndarray | None = None) -> np.ndarray:

@@ -74,16 +74,16 @@ class SuctionProposal:
     normal: np.ndarray  # (3,) unit surface normal, pointing out of the object
     primitive: str  # SUCTION_DOWN or SUCTION_SIDE
     score: float  # in [0, 1]
-    pixel: tuple[int, int]  # (u, v) in the source view
-    view: int = 0  # index of the source view
+    pixel: tuple[int, int]  # (u, v) in the source view; (col, row) for a heightmap
+    view: int = 0  # index of the source view; -1 (suction.HEIGHTMAP_VIEW) for the heightmap
 
 
 @dataclass(frozen=True)
 class GraspProposal:
     """A parallel-jaw grasp: centre, angle about gravity, opening."""
 
-    position: np.ndarray  # (3,) world point between the fingers
-    angle: float  # radians about world z
+    position: np.ndarray  # (3,) world point between the fingers, z = the object's top there
+    angle: float  # radians about world z: the direction the jaws close in, from +x
     width: float  # jaw opening, metres
     primitive: str  # GRASP_DOWN or FLUSH_GRASP
     score: float  # in [0, 1]

@@ -12,6 +12,7 @@ from perception.geometry import (
     intrinsics_matrix,
     invert_pose,
     load_arc_bin_position,
+    load_arc_scene,
     load_arc_view,
     project,
     transform_points,
@@ -187,3 +188,57 @@ def test_arc_bin_bounds_match_the_original_grid():
     folder = ARC_DATA / "two-view-bin"
     if folder.is_dir():
         np.testing.assert_allclose(load_arc_bin_position(folder), [0.9745, 0.1828, -0.22])
+
+
+def _copy_two_view(tmp_path, skip=()):
+    """A copy of the ARC two-view folder without the files in `skip` (or skip the test)."""
+    import shutil
+
+    folder = ARC_DATA / "two-view-bin"
+    if not folder.is_dir():
+        pytest.skip(f"ARC data not found at {folder}")
+    out = tmp_path / "scene"
+    out.mkdir()
+    for f in folder.iterdir():
+        if f.name not in skip:
+            shutil.copy(f, out / f.name)
+    return out
+
+
+def test_load_arc_scene_reads_everything(tmp_path):
+    views, backgrounds, bounds = load_arc_scene(_copy_two_view(tmp_path))
+    assert len(views) == len(backgrounds) == 2
+    assert bounds == arc_bin_bounds(load_arc_bin_position(ARC_DATA / "two-view-bin"))
+
+
+def test_missing_files_in_a_dataset_folder_are_named(tmp_path):
+    folder = _copy_two_view(tmp_path, skip=("camera-1.pose.txt", "input-0.depth.png", "bin-position.txt"))
+    with pytest.raises(FileNotFoundError) as err:
+        load_arc_scene(folder)
+    for name in ("camera-1.pose.txt", "input-0.depth.png", "bin-position.txt"):
+        assert name in str(err.value)
+    # One view at a time: a calibrated camera without its pose is an error, not the identity.
+    with pytest.raises(FileNotFoundError, match="camera-1.pose.txt"):
+        load_arc_view(folder, "background-1")
+    with pytest.raises(FileNotFoundError, match="input-0.depth.png"):
+        load_arc_view(folder, "input-0")
+    with pytest.raises(FileNotFoundError, match="bin-position.txt"):
+        load_arc_bin_position(folder)
+    with pytest.raises(FileNotFoundError, match="not a directory"):
+        load_arc_scene(tmp_path / "nowhere")
+
+
+def test_malformed_dataset_files_are_named(tmp_path):
+    folder = _copy_two_view(tmp_path)
+    (folder / "camera-0.pose.txt").write_text("1 0 0\n0 1 0\n")
+    with pytest.raises(PerceptionInputError, match="camera-0.pose.txt"):
+        load_arc_view(folder, "input-0")
+    (folder / "camera-0.pose.txt").write_text("2 0 0 0\n0 2 0 0\n0 0 2 0\n0 0 0 1\n")  # scaled: not rigid
+    with pytest.raises(PerceptionInputError, match="cam_to_world.*camera-0.pose.txt"):
+        load_arc_view(folder, "input-0")
+    (folder / "bin-position.txt").write_text("one two three\n")
+    with pytest.raises(PerceptionInputError, match="bin-position.txt"):
+        load_arc_bin_position(folder)
+    cv2.imwrite(str(folder / "input-1.depth.png"), np.zeros((480, 640), np.uint8))  # 8-bit depth
+    with pytest.raises(PerceptionInputError, match="input-1.depth.png"):
+        load_arc_view(folder, "input-1")

@@ -189,12 +189,26 @@ def test_missing_depth_is_filled_at_three_centimetres():
     assert not (hm.filled & hm.observed).any()
 
 
+def test_missing_depth_needs_a_colour_change_to_be_filled():
+    view, _ = render(CAM, [])
+    bg, _ = render(CAM, [])
+    dropout = view.depth.copy()
+    dropout[100:140, 60:100] = 0.0  # a sensor dropout on the bare floor: floor colour
+    a = CameraView(view.color, dropout, view.K, view.cam_to_world)
+    assert not fuse_heightmap([a], [bg], BOUNDS, RES).filled.any()  # noise, not an object
+    everything = fuse_heightmap([a], [bg], BOUNDS, RES, fill_requires_color=False)
+    assert everything.filled.sum() > 1000
+    np.testing.assert_allclose(everything.height[everything.filled], 0.03)
+
+
 def test_missing_depth_seen_by_another_view_is_not_filled():
     view, _ = render(CAM, [])
     bg, _ = render(CAM, [])
     dropout = view.depth.copy()
-    dropout[100:140, 60:100] = 0.0  # a sensor dropout on the bare floor in view A
-    a = CameraView(view.color, dropout, view.K, view.cam_to_world)
+    dropout[100:140, 60:100] = 0.0  # a dark object without depth in view A
+    color = view.color.copy()
+    color[100:140, 60:100] = (20, 20, 20)
+    a = CameraView(color, dropout, view.K, view.cam_to_world)
     alone = fuse_heightmap([a], [bg], BOUNDS, RES)
     assert alone.filled.sum() > 100
     other = look_at((0.1, 0.1, 0.6), (0.0, 0.0, 0.0))
@@ -270,3 +284,79 @@ def test_fusion_rejects_bad_input(scene):
     sheared[0, 1] = 0.2
     with pytest.raises(PerceptionInputError, match="cam_to_world"):
         fuse_heightmap([CameraView(view.color, view.depth, view.K, sheared)], [bg], BOUNDS)
+
+
+def test_fast_fusion_matches_the_plain_reference_on_synthetic_views():
+    from perception.reference import fuse_heightmap_reference
+
+    # Faces off the cell boundaries (a face exactly on one is binned by rounding).
+    box = Box(lo=(-0.0307, -0.0293, 0.0), hi=(0.0293, 0.0307, 0.06), rgb=(20, 200, 20))
+    glass = Box(lo=(-0.1507, 0.0407, 0.0), hi=(-0.0893, 0.1007, 0.05), rgb=(230, 230, 230))
+    cams = [look_at((-0.25, 0.02, 0.45), (0.0, 0.0, 0.0)), look_at((0.25, -0.03, 0.5), (0.0, 0.0, 0.0))]
+    views, bgs = [], []
+    for i, T in enumerate(cams):
+        v, sid = render(T, [box, glass])
+        d = v.depth.copy()
+        d[sid == 2] = 0.0  # the glass has no depth
+        wrong = rot_x(np.radians(1.5 * i)) @ T  # the second camera is miscalibrated
+        wrong[2, 3] += 0.02 * i
+        views.append(with_pose(CameraView(v.color, d, v.K, T), wrong))
+        bgs.append(with_pose(render(T, [])[0], wrong))
+    for options in ({}, {"level_floor": False}, {"fill_requires_color": False}):
+        fast = fuse_heightmap(views, bgs, BOUNDS, RES, **options)
+        ref = fuse_heightmap_reference(views, bgs, BOUNDS, RES, **options)
+        assert fast.filled.any() and fast.foreground.any()
+        # Equal but for the odd point within float32 rounding of a cell boundary.
+        assert (np.abs(fast.height - ref.height) > 1e-5).mean() < 1e-3, options
+        for name in ("foreground", "observed", "filled"):
+            assert (getattr(fast, name) != getattr(ref, name)).mean() < 1e-3, (name, options)
+        assert (fast.color != ref.color).any(axis=2)[fast.observed].mean() < 2e-3
+    no_bg = fuse_heightmap(views, None, BOUNDS, RES)
+    ref = fuse_heightmap_reference(views, None, BOUNDS, RES)
+    assert (np.abs(no_bg.height - ref.height) > 1e-5).mean() < 1e-3
+    assert (no_bg.foreground != ref.foreground).mean() < 1e-3
+
+
+def test_results_do_not_share_memory_with_later_calls(scene):
+    view, bg, _ = scene
+    first = fuse_heightmap([view], [bg], BOUNDS, RES)
+    saved = {k: getattr(first, k).copy() for k in ("color", "height", "foreground", "observed", "filled")}
+    other, _ = render(look_at((0.1, 0.05, 0.6), (0.0, 0.0, 0.0)), [Box(lo=(-0.1, -0.1, 0), hi=(0.0, 0.0, 0.1))])
+    fuse_heightmap([other], None, BOUNDS, RES)
+    for k, v in saved.items():
+        np.testing.assert_array_equal(getattr(first, k), v, err_msg=k)
+
+
+def test_a_camera_kilometres_up_keeps_the_colour_key_in_range():
+    K = np.array([[300.0, 0, 15.5], [0, 300.0, 11.5], [0, 0, 1]])
+    depth = np.full((24, 32), 50.0, np.float32)  # a plane 50 m below a camera 3 km up
+    T = top_down(0.0, 0.0, 3000.0)
+    view = CameraView(np.full((24, 32, 3), 90, np.uint8), depth, K, T)
+    big = Bounds(x=(-8.0, 8.0), y=(-6.0, 6.0), z=(0.0, 0.3))
+    hm = fuse_heightmap([view], None, big, resolution=0.5, min_blob_cells=0)
+    assert hm.observed.any()
+    np.testing.assert_allclose(hm.height[hm.observed], 0.3)  # 2950 m above the floor, clipped
+    assert (hm.color[hm.observed] == 90).all()
+
+
+def _fuse_in_child(args):
+    views, bgs = args
+    return float(fuse_heightmap(views, bgs, BOUNDS, RES, threads=2).height.sum())
+
+
+def test_threads_do_not_change_the_result_and_survive_a_fork():
+    import multiprocessing
+
+    box = Box(lo=(-0.0307, -0.0293, 0.0), hi=(0.0293, 0.0307, 0.06))
+    cams = [look_at((-0.25, 0.02, 0.45), (0.0, 0.0, 0.0)), look_at((0.25, -0.03, 0.5), (0.0, 0.0, 0.0))]
+    views = [render(T, [box])[0] for T in cams]
+    bgs = [render(T, [])[0] for T in cams]
+    one = fuse_heightmap(views, bgs, BOUNDS, RES, threads=1)
+    two = fuse_heightmap(views, bgs, BOUNDS, RES, threads=2)  # the pool now exists in this process
+    for name in ("color", "height", "foreground", "observed", "filled"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name), err_msg=name)
+    with multiprocessing.get_context("fork").Pool(1) as pool:  # a forked child has no pool threads
+        child = pool.apply_async(_fuse_in_child, ((views, bgs),)).get(timeout=60)
+    assert child == pytest.approx(float(two.height.sum()))
+    with pytest.raises(PerceptionInputError, match="threads"):
+        fuse_heightmap(views, bgs, BOUNDS, RES, threads=0)

@@ -5,13 +5,15 @@ these tests bound behaviour rather than compare the views exactly.
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
 from perception.floor import corrected_view, estimate_floor_plane, floor_correction
+from perception.grasp import grasp_affordance, grasp_proposals
 from perception.heightmap import fuse_heightmap
-from perception.suction import suction_affordance, suction_proposals
-from perception.types import PRIMITIVES
+from perception.suction import HEIGHTMAP_VIEW, heightmap_suction, suction_affordance, suction_proposals
+from perception.types import PRIMITIVES, CameraView
 
 
 @pytest.fixture(scope="module")
@@ -91,3 +93,101 @@ def test_raw_view_proposals_respect_bounds_without_correction(arc_two_view):
     assert props
     lo, hi = bounds.as_array().T
     assert all((p.position >= lo).all() and (p.position <= hi).all() for p in props)
+
+
+# ----------------------------------------------------------- against the reference
+
+
+@pytest.mark.parametrize("options", [{}, {"level_floor": False}, {"fill_requires_color": False}])
+def test_fast_fusion_matches_the_plain_reference(arc_two_view, options):
+    from perception.reference import fuse_heightmap_reference
+
+    views, backgrounds, bounds = arc_two_view
+    fast = fuse_heightmap(views, backgrounds, bounds, **options)
+    ref = fuse_heightmap_reference(views, backgrounds, bounds, **options)
+    np.testing.assert_allclose(fast.height, ref.height, atol=1e-5)
+    for name in ("foreground", "observed", "filled"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(ref, name), err_msg=name)
+    # Colour: the highest point, the same one up to float32-vs-float64 near-ties.
+    assert (fast.color != ref.color).any(axis=2)[fast.observed].mean() < 2e-3
+
+
+def test_fast_suction_matches_the_plain_reference(arc_two_view):
+    from perception.reference import suction_affordance_reference
+
+    views, backgrounds, _ = arc_two_view
+    fast = suction_affordance(views[1], backgrounds[1]).affordance
+    np.testing.assert_allclose(fast, suction_affordance_reference(views[1], backgrounds[1]), atol=1e-5)
+
+
+def test_cached_floor_fit_follows_a_changed_background(arc_two_view):
+    views, backgrounds, bounds = arc_two_view
+    bg = backgrounds[0]
+    first = fuse_heightmap(views[:1], [bg], bounds)
+    raised = CameraView(bg.color, bg.depth.copy(), bg.K, bg.cam_to_world)
+    again = fuse_heightmap(views[:1], [raised], bounds)
+    np.testing.assert_array_equal(first.height, again.height)  # same content, same result
+    raised.depth[raised.depth > 0] -= 0.01  # in place: the empty bin 1 cm nearer the camera
+    moved = fuse_heightmap(views[:1], [raised], bounds)
+    assert not np.array_equal(first.height, moved.height)  # the stale correction was not reused
+    np.testing.assert_array_equal(fuse_heightmap(views[:1], [bg], bounds).height, first.height)
+
+
+# ------------------------------------------------------------------- grasps, holes
+
+
+@pytest.fixture(scope="module")
+def real_grasps(fused):
+    gmap = grasp_affordance(fused)
+    return gmap, grasp_proposals(gmap, max_proposals=20)
+
+
+def test_grasp_proposals_lie_in_the_bin_on_objects(real_grasps, fused, arc_two_view):
+    _, _, bounds = arc_two_view
+    gmap, props = real_grasps
+    assert len(props) >= 5
+    lo, hi = bounds.as_array().T
+    for p in props:
+        assert (p.position >= lo).all() and (p.position <= hi).all()
+        assert 0.03 - 1e-6 <= p.width <= 0.11 + 1e-6 and 0 <= p.angle < np.pi
+        assert p.primitive in PRIMITIVES and 0 < p.score <= 1
+        col, row = p.pixel
+        # The centre is on an object standing >= 2 cm above where the fingers go.
+        assert gmap.object_height[row, col] >= 0.02
+        assert (fused.foreground | fused.filled)[max(row - 2, 0): row + 3, max(col - 2, 0): col + 3].any()
+    scores = [p.score for p in props]
+    assert scores == sorted(scores, reverse=True)
+
+
+def test_heightmap_suction_on_the_real_scene(fused, arc_two_view):
+    _, _, bounds = arc_two_view
+    smap = heightmap_suction(fused)
+    props = suction_proposals(smap, bounds=bounds, view_index=HEIGHTMAP_VIEW)
+    assert len(props) >= 3
+    for p in props:
+        col, row = p.pixel
+        assert (fused.foreground | fused.filled)[row, col] and p.view == HEIGHTMAP_VIEW
+        assert p.position[2] == pytest.approx(bounds.z[0] + fused.height[row, col], abs=1e-5)
+
+
+def test_fill_needs_a_colour_change_on_the_real_scene(arc_two_view, fused):
+    views, backgrounds, bounds = arc_two_view
+    every_dropout = fuse_heightmap(views, backgrounds, bounds, fill_requires_color=False)
+    assert every_dropout.filled.sum() > 100  # wall reflections and sensor dropouts
+    assert not (fused.filled & ~every_dropout.filled).any()
+    assert fused.filled.sum() < 0.5 * every_dropout.filled.sum()
+
+
+def test_preview_renders_small_images(fused, real_grasps, arc_two_view):
+    from perception import preview
+
+    views, backgrounds, bounds = arc_two_view
+    gmap, props = real_grasps
+    images = dict(preview.render_heightmap(fused))
+    images["grasps"] = preview.render_grasps(fused, gmap, props[:10])
+    smap = heightmap_suction(fused)
+    images["hs"] = preview.render_heightmap_suction(fused, smap, suction_proposals(smap, bounds=bounds))
+    for name, img in images.items():
+        assert img.shape == (400, 600, 3) and img.dtype == np.uint8, name
+        ok, png = cv2.imencode(".png", preview._posterize(img))
+        assert ok and png.size < 200_000, name
