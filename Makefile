@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml
 system-deps:
 	@if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
-	    (apt-get update -qq && apt-get install -y -qq --no-install-recommends libusb-1.0-0 >/dev/null) \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends libusb-1.0-0 >/dev/null) \
 	      || echo "make: libusb-1.0-0 not installed; the RealSense tests will skip"; \
 	  else echo "make: libusb-1.0-0 missing (apt-get install libusb-1.0-0); the RealSense tests will skip"; fi; \
 	fi
