@@ -33,3 +33,13 @@ def above(point: np.ndarray, z: float, axis: np.ndarray = DOWN) -> Pose:
     p = np.asarray(point, dtype=float).copy()
     p[2] = z
     return Pose.from_arrays(p, orientation_for_axis(axis))
+
+
+def turned_about_z(orientation, angle: float) -> tuple[float, float, float, float]:
+    """`orientation` (x, y, z, w) turned by `angle` radians about the world's z axis."""
+    x1, y1, z1, w1 = 0.0, 0.0, float(np.sin(angle / 2)), float(np.cos(angle / 2))
+    x2, y2, z2, w2 = (float(v) for v in orientation)
+    return (w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2)

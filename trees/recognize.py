@@ -7,7 +7,8 @@ from py_trees.common import Status
 from perception.held import crop, held_object_mask
 from perception.recognition import identify
 from trees.base import TaskBehaviour
-from trees.motion import above
+from hal.types import Pose
+from trees.motion import above, turned_about_z
 from trees.perceive import frame_to_view
 
 MIN_OBJECT_PIXELS = 30
@@ -35,26 +36,23 @@ class Recognize(TaskBehaviour):
     """Match the held object against the product images; weigh it by the source scale's delta.
 
     Weight comes from the scale under the source bin: its reading before the pick minus
-    its reading now. SUCCESS with a result even when unsure (`name` may be None): the
-    place step decides what an unknown object means.
+    its reading now. An ambiguous answer (confidence under `AMBIGUOUS`) is handled as the
+    paper's system does: show the object again turned a quarter about the tool axis (up
+    to `PRESENTATIONS` views in all, distances merged), then decide by weight alone among
+    the best candidates, and else leave it unknown. SUCCESS with a result even when unsure
+    (`name` may be None): the place step decides what an unknown object means.
     """
 
     READS = ("recognition_frames", "tcp_at_capture", "source_grams_before")
     WRITES = ("recognition",)
+    AMBIGUOUS = 0.6
+    PRESENTATIONS = 2
+    WEIGHT_CANDIDATES = 3
 
     def step(self) -> Status:
-        cell, recognizer = self.task.cell, self.task.recognizer
+        cell = self.task.cell
         distances: dict[str, float] = {}
-        seen = 0
-        for frame in self.bb.recognition_frames:
-            view = frame_to_view(frame)
-            mask = held_object_mask(view, self.bb.tcp_at_capture)
-            if int(mask.sum()) < MIN_OBJECT_PIXELS:
-                continue
-            seen += 1
-            image, m = crop(view.color, mask)
-            for name, d in recognizer.distances(image, m).items():
-                distances[name] = min(d, distances.get(name, np.inf))
+        seen = self._look(self.bb.recognition_frames, self.bb.tcp_at_capture, distances)
         measured = None
         scale = cell.scale_of(cell.source())
         before = self.bb.source_grams_before
@@ -64,11 +62,50 @@ class Recognize(TaskBehaviour):
             self.feedback_message = "object not visible and no scale"
             return Status.FAILURE
         result = identify(distances, measured, self.task.masses)
+        presentations, method = 1, "images and weight"
+        while self._ambiguous(result) and presentations < self.PRESENTATIONS:
+            seen += self._present_again(presentations, distances)
+            presentations += 1
+            result = identify(distances, measured, self.task.masses)
+        if self._ambiguous(result) and measured is not None:
+            top = [n for n, _ in result.candidates[:self.WEIGHT_CANDIDATES] if n in self.task.masses]
+            by_weight = identify({}, measured, {n: self.task.masses[n] for n in top})
+            if not self._ambiguous(by_weight):
+                result, method = by_weight, "weight among candidates"
+        if self._ambiguous(result):
+            method = "unknown"
         self.bb.recognition = result
         self.task.emit("recognition", name=result.name, confidence=round(float(result.confidence), 4),
                        measured_kg=None if measured is None else round(measured, 4),
                        candidates=[[n, round(float(s), 4)] for n, s in result.candidates[:3]],
-                       views_seen=seen)
+                       views_seen=seen, presentations=presentations, method=method)
         weight = "" if measured is None else f", {measured * 1000:.0f} g"
-        self.feedback_message = f"{result.name} ({result.confidence:.2f}{weight})"
+        extra = "" if presentations == 1 else f", {presentations} presentations"
+        self.feedback_message = f"{result.name} ({result.confidence:.2f}{weight}{extra}; {method})"
         return Status.SUCCESS
+
+    def _ambiguous(self, result) -> bool:
+        return result.name is None or result.confidence < self.AMBIGUOUS
+
+    def _look(self, frames, tcp, distances: dict[str, float]) -> int:
+        """Merge each frame's visual distances into `distances` (min per item); returns the frames used."""
+        seen = 0
+        for frame in frames:
+            view = frame_to_view(frame)
+            mask = held_object_mask(view, tcp)
+            if int(mask.sum()) < MIN_OBJECT_PIXELS:
+                continue
+            seen += 1
+            image, m = crop(view.color, mask)
+            for name, d in self.task.recognizer.distances(image, m).items():
+                distances[name] = min(d, distances.get(name, np.inf))
+        return seen
+
+    def _present_again(self, turn: int, distances: dict[str, float]) -> int:
+        """Turn the object a quarter more about the tool axis and look again."""
+        cell = self.task.cell
+        point = np.asarray(cell.recognition.present_point, dtype=float)
+        pose = cell.arm.move_to(Pose.from_arrays(point, turned_about_z(above(point, point[2]).orientation,
+                                                                         turn * np.pi / 2)))
+        frames = [cell.camera(name).capture() for name in cell.recognition.cameras]
+        return self._look(frames, pose.xyz, distances)

@@ -1,0 +1,129 @@
+"""Recognition against a scripted cell: ambiguity leads to another look, then to weight."""
+import numpy as np
+import py_trees
+import pytest
+from py_trees.common import Status
+
+from hal.cell import RecognitionStationInfo
+from hal.interfaces import RGBDCamera, Scale
+from hal.types import Intrinsics, RGBDFrame, ScaleReading
+from trees.recognize import Recognize
+
+UP = np.array([[1.0, 0, 0, 0.6], [0, 1.0, 0, 0.0], [0, 0, 1.0, 0.08], [0, 0, 0, 1]])  # at z 0.08, looking up
+
+
+class UpCamera(RGBDCamera):
+    """An upward camera that always sees an object hanging 12 cm below the tool."""
+
+    serial = "up-0"
+
+    def __init__(self):
+        super().__init__("rec_cam")
+        self.captures = 0
+
+    def _capture(self):
+        self.captures += 1
+        depth = np.zeros((60, 80), np.float32)
+        depth[20:40, 30:50] = 0.30  # the tool centre point is 0.42 m away
+        color = np.zeros((60, 80, 3), np.uint8)
+        return RGBDFrame(color, depth, self._intrinsics(), UP, 0.0, self.serial)
+
+    def _intrinsics(self):
+        return Intrinsics(80, 60, 60.0, 60.0, 39.5, 29.5)
+
+    def _pose(self):
+        return UP
+
+
+class FixedScale(Scale):
+    def __init__(self, grams):
+        super().__init__("tote_scale")
+        self.grams = grams
+
+    def _reading(self):
+        return ScaleReading(self.grams, True, 0.0)
+
+    def _tare(self):
+        pass
+
+    def _zero(self):
+        pass
+
+
+class ScriptedRecognizer:
+    """Visual distances per look, in order; the last one repeats."""
+
+    def __init__(self, looks):
+        self.looks, self.calls = looks, 0
+
+    def distances(self, image, mask):
+        look = self.looks[min(self.calls, len(self.looks) - 1)]
+        self.calls += 1
+        return dict(look)
+
+
+@pytest.fixture
+def station(scripted):
+    def make(looks, masses, grams_after):
+        task, events = scripted()
+        cam, scale = UpCamera(), FixedScale(grams_after)
+        for dev in (cam, scale):
+            dev.configure()
+            dev.activate()
+        task.cell.devices.update({"rec_cam": cam, "tote_scale": scale})
+        task.cell.locations["tote"].scale = "tote_scale"
+        task.cell.recognition = RecognitionStationInfo((0.6, 0.0, 0.5), ("rec_cam",))
+        task.recognizer = ScriptedRecognizer(looks)
+        task.masses = masses
+        py_trees.blackboard.Blackboard.clear()
+        writer = py_trees.blackboard.Client(name="test")
+        for key, value in {"recognition_frames": [cam.capture()], "tcp_at_capture": np.array([0.6, 0.0, 0.5]),
+                           "source_grams_before": 1000.0}.items():
+            writer.register_key(key=f"/task/{key}", access=py_trees.common.Access.WRITE)
+            writer.set(f"/task/{key}", value)
+        behaviour = Recognize()
+        behaviour.setup(task=task)
+        return behaviour, task, events, cam
+    return make
+
+
+def result_of(behaviour):
+    behaviour.tick_once()
+    assert behaviour.status is Status.SUCCESS
+    return py_trees.blackboard.Blackboard.get("/task/recognition")
+
+
+def test_a_clear_first_look_is_enough(station):
+    rec, task, events, cam = station([{"cup": 0.05, "box": 0.6}], {"cup": 0.2, "box": 0.21}, 800.0)
+    result = result_of(rec)
+    assert result.name == "cup" and result.confidence > 0.9
+    assert cam.captures == 1 and events[-1][1]["presentations"] == 1
+
+
+def test_an_ambiguous_look_turns_the_object_and_looks_again(station):
+    looks = [{"cup": 0.3, "box": 0.3}, {"cup": 0.05, "box": 0.6}]  # the second side tells them apart
+    rec, task, events, cam = station(looks, {"cup": 0.2, "box": 0.2}, 800.0)  # same weights: no help
+    result = result_of(rec)
+    assert result.name == "cup"
+    assert cam.captures == 2 and events[-1][1]["presentations"] == 2
+    turned = task.cell.arm.at.orientation
+    assert not np.allclose(turned, (1.0, 0.0, 0.0, 0.0))  # the tool was turned about its axis
+
+
+def test_weight_decides_when_the_images_pull_the_other_way(station):
+    # the images favour the cup as much as the weight favours the box: 50/50 on both looks;
+    # by weight alone among the candidates, the box (350 g measured) wins
+    looks = [{"cup": 0.0, "box": 0.1}]
+    masses = {"cup": 0.33, "box": 0.35}
+    rec, task, events, cam = station(looks, masses, 1000.0 - 350.0)
+    result = result_of(rec)
+    assert result.name == "box" and result.confidence > Recognize.AMBIGUOUS
+    assert events[-1][1]["method"] == "weight among candidates" and cam.captures == 2
+
+
+def test_still_ambiguous_is_unknown(station):
+    looks = [{"cup": 0.3, "box": 0.3}]
+    rec, task, events, cam = station(looks, {"cup": 0.2, "box": 0.2}, 800.0)
+    result = result_of(rec)
+    assert events[-1][1]["method"] == "unknown" and result.confidence < Recognize.AMBIGUOUS
+    assert cam.captures == 2
