@@ -44,6 +44,8 @@ class StateLike(Protocol):
 
     def check(self, change: Any, measured: dict[str, float]) -> list[Any]: ...
 
+    def touch(self, location: str, time: float = 0.0) -> Any: ...
+
 
 @dataclass
 class PerceptionSettings:

@@ -11,7 +11,9 @@
             ├── suction pick       (guarded approach, vacuum, try alternatives)
             ├── lift
             ├── present to cameras
+            ├── still holding?     (dropped in transfer: perceive again)
             ├── recognize          (product images + weight delta)
+            ├── single pick?       (a double pick goes back into the source)
             └── place in storage
     └── recovered? keep going (SuccessIsRunning)
         └── recover            (trees/recovery.py: device faults)
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import py_trees
 
+from trees.checks import SinglePick, StillHolding
 from trees.conditions import BudgetSpent, SourceEmpty
 from trees.perceive import CaptureSource, ProposeSuction
 from trees.pick import Lift, SelectProposal, SuctionPick
@@ -40,7 +43,9 @@ def create_stow_tree() -> py_trees.behaviour.Behaviour:
         SuctionPick("suction pick"),
         Lift("lift"),
         PresentToCameras("present to cameras"),
+        StillHolding("still holding?"),
         Recognize("recognize"),
+        SinglePick("single pick?"),
         PlaceInStorage("place in storage"),
     ])
     return py_trees.composites.Selector("stow", memory=False, children=[

@@ -181,11 +181,11 @@ def test_navigation_steps_jumps_and_filters(small_run):
         assert s.index == index, key
     s = handle_key(trace, s, "f")
     assert s.index == fails[0]
-    for ch in "/pick":
+    for ch in "/suction pick":
         s = handle_key(trace, s, ch)
-    assert s.prompt == "/" and s.typed == "pick" and s.pattern == ""
+    assert s.prompt == "/" and s.typed == "suction pick" and s.pattern == ""
     s = handle_key(trace, s, "ENTER")
-    assert s.pattern == "pick" and s.prompt is None
+    assert s.pattern == "suction pick" and s.prompt is None
     tree = [l for l in render_tick(trace, s.index, pattern=s.pattern) if "--> " in l]
     assert [l.split("--> ")[1].split(" ")[0] for l in tree] == ["suction"]  # only the match, with its ancestors
     s = handle_key(trace, s, "c")

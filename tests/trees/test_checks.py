@@ -1,0 +1,98 @@
+"""Transfer checks against a scripted cell: a drop is noticed, a double pick goes back."""
+import numpy as np
+import py_trees
+import pytest
+from py_trees.common import Status
+
+from executive.state import StateTracker
+from hal.interfaces import Scale
+from hal.types import ScaleReading
+from perception.types import RecognitionResult
+from trees.checks import SinglePick, StillHolding
+
+
+class FixedScale(Scale):
+    def __init__(self, grams):
+        super().__init__("tote_scale")
+        self.grams = grams
+
+    def _reading(self):
+        return ScaleReading(self.grams, True, 0.0)
+
+    def _tare(self):
+        pass
+
+    def _zero(self):
+        pass
+
+
+@pytest.fixture
+def cell_with_scale(scripted):
+    def make(grams_now, good_spots=((0.6, 0.0),)):
+        task, events = scripted(good_spots=good_spots)
+        scale = FixedScale(grams_now)
+        scale.configure()
+        scale.activate()
+        task.cell.devices["tote_scale"] = scale
+        task.cell.locations["tote"].scale = "tote_scale"
+        task.state = StateTracker.for_locations(task.cell.locations, {"tote": ["cup"]}, {"cup": 0.2})
+        py_trees.blackboard.Blackboard.clear()
+        return task, events
+    return make
+
+
+def write(**values):
+    writer = py_trees.blackboard.Client(name="test")
+    for key, value in values.items():
+        writer.register_key(key=f"/task/{key}", access=py_trees.common.Access.WRITE)
+        writer.set(f"/task/{key}", value)
+
+
+def tick(behaviour, task):
+    behaviour.setup(task=task)
+    behaviour.tick_once()
+    return behaviour.status
+
+
+def test_still_holding_passes_while_sealed(cell_with_scale):
+    task, events = cell_with_scale(800.0)
+    task.cell.suction.on()  # at home, over a good spot
+    write(source_grams_before=1000.0)
+    assert tick(StillHolding(), task) is Status.SUCCESS and events == []
+
+
+def test_a_drop_back_into_the_source_is_noticed_and_the_source_marked_touched(cell_with_scale):
+    task, events = cell_with_scale(1000.0, good_spots=())  # the cup is not held: vacuum lost
+    write(source_grams_before=1000.0)
+    check = StillHolding()
+    assert tick(check, task) is Status.FAILURE
+    assert events == [("dropped", {"back_in_source": True})]
+    assert "fell back into the source" in check.feedback_message
+    assert "tote" in task.state.touched and task.state.snapshot()["tote"] == ["cup"]
+
+
+def test_a_drop_elsewhere_says_so(cell_with_scale):
+    task, events = cell_with_scale(800.0, good_spots=())
+    write(source_grams_before=1000.0)
+    assert tick(StillHolding(), task) is Status.FAILURE
+    assert events == [("dropped", {"back_in_source": False})]
+
+
+def test_a_double_pick_is_put_back_into_the_source(cell_with_scale):
+    task, events = cell_with_scale(500.0)
+    task.cell.suction.on()
+    double = RecognitionResult("cup", 0.9, [("cup", 0.9)], measured_mass=0.5, double_pick=True)
+    write(recognition=double)
+    check = SinglePick()
+    assert tick(check, task) is Status.FAILURE
+    assert events[-1][0] == "put_back" and events[-1][1]["reason"] == "double pick"
+    moves = [pos for kind, pos in task.cell.arm.log if kind == "move_to"]
+    assert np.allclose(moves[-1], (0.0, 0.0, 0.35))  # released over the source's centre
+    assert task.cell.suction.calls[-1] == "off"
+    assert "put back in tote" in check.feedback_message
+
+
+def test_a_single_pick_goes_on(cell_with_scale):
+    task, events = cell_with_scale(800.0)
+    write(recognition=RecognitionResult("cup", 0.99, measured_mass=0.2))
+    assert tick(SinglePick(), task) is Status.SUCCESS and events == []

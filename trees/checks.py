@@ -1,0 +1,61 @@
+"""Checks in transfer: is the object still held, is it one object? (issue: failure recovery)
+
+    still holding?   vacuum lost on the way: the object dropped. The source scale says
+                     whether it fell back into the source; either way the tree perceives
+                     again next tick, and the state tracker marks the source touched.
+    single pick?     the measured weight is well above the recognized item's (the
+                     recognizer flags a double pick): put everything back into the source.
+
+Both FAIL the attempt, so the next tick starts over from a fresh capture.
+"""
+from __future__ import annotations
+
+import numpy as np
+from py_trees.common import Status
+
+from trees.base import TaskBehaviour
+from trees.motion import above
+
+BACK_IN_SOURCE_G = 20.0  # the source weighs within this of its reading before the pick
+
+
+class StillHolding(TaskBehaviour):
+    READS = ("source_grams_before",)
+
+    def step(self) -> Status:
+        cell = self.task.cell
+        if cell.suction.reading().sealed:
+            return Status.SUCCESS
+        cell.suction.off()
+        source = cell.source()
+        scale, before = cell.scale_of(source), self.read("source_grams_before")
+        back = None
+        if scale is not None and before is not None:
+            back = abs(scale.reading().grams - before) <= BACK_IN_SOURCE_G
+        if self.task.state is not None:
+            self.task.state.touch(source, self.task.clock.now())
+        self.task.emit("dropped", back_in_source=back)
+        where = {True: "it fell back into the source", False: "it is not back in the source",
+                 None: "no scale says where"}[back]
+        self.feedback_message = f"object dropped in transfer: {where}"
+        return Status.FAILURE
+
+
+class SinglePick(TaskBehaviour):
+    READS = ("recognition",)
+
+    def step(self) -> Status:
+        result = self.read("recognition")
+        if result is None or not result.double_pick:
+            return Status.SUCCESS
+        cell, motion = self.task.cell, self.task.motion
+        source = cell.locations[cell.source()]
+        arm = cell.arm
+        arm.move_to(above(arm.pose().xyz, motion.safe_z))
+        arm.move_to(above(np.asarray(source.center, dtype=float), motion.safe_z))
+        cell.suction.release()
+        self.task.emit("put_back", location=source.name, reason="double pick",
+                       measured_kg=result.measured_mass, name=result.name)
+        self.feedback_message = (f"double pick ({result.measured_mass * 1000:.0f} g for {result.name}): "
+                                 f"put back in {source.name}")
+        return Status.FAILURE
