@@ -21,7 +21,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from hal.backends.modbus_rtu import READ_HOLDING, READ_INPUT, ModbusRtuLink
-from hal.backends.robotiq_gripper import RobotiqModbusDevice, fault_error, modbus_options
+from hal.backends.robotiq_gripper import (
+    GRIPPER_FAULTS,
+    RobotiqModbusDevice,
+    RobotiqStatusBits,
+    fault_error,
+    modbus_options,
+)
 from hal.errors import ProtocolError
 from hal.interfaces import SuctionCup
 from hal.registry import BackendContext, Option
@@ -32,25 +38,20 @@ log = logging.getLogger(__name__)
 ATMOSPHERE = 100
 ACTIVE_RELEASE = 0xFF
 
+# The EPick's own codes; from 0x08 on, the controller faults of the Robotiq 2F table
+# (not confirmed against the EPick manual: docs/protocols/epick.md).
 EPICK_FAULTS = {
     0x03: "porous material detected",
     0x05: "action delayed, activation (re-activation) must be completed prior to action",
     0x06: "grip timeout",
-    0x08: "maximum operating temperature exceeded",
-    0x09: "no communication during at least 1 second",
-    0x0A: "under minimum operating voltage",
-    0x0B: "automatic release in progress",
-    0x0C: "internal fault",
-    0x0D: "activation fault",
-    0x0E: "overcurrent triggered",
-    0x0F: "automatic release completed",
+    **{code: text for code, text in GRIPPER_FAULTS.items() if code >= 0x08},
 }
 OBJECT_FAULTS = {0x03, 0x06}  # outcomes of a grip, not of the controller
 TRANSIENT_FAULTS = {0x05}
 
 
 @dataclass(frozen=True)
-class EPickStatus:
+class EPickStatus(RobotiqStatusBits):
     gACT: int
     gMOD: int
     gGTO: int
@@ -63,16 +64,8 @@ class EPickStatus:
     gPO: int
 
     @property
-    def activated(self) -> bool:
-        return self.gSTA == 3
-
-    @property
     def vacuum_kpa(self) -> float:
         return float(max(0, ATMOSPHERE - self.gPO))
-
-    @property
-    def object_detected(self) -> bool:
-        return self.gOBJ in (1, 2)
 
     @property
     def gripping(self) -> bool:

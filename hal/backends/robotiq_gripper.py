@@ -48,8 +48,24 @@ GRIPPER_FAULTS = {
 TRANSIENT_FAULTS = {0x05}  # the gripper executes the request once activation completes
 
 
+class RobotiqStatusBits:
+    """The GRIPPER STATUS bits Robotiq's 2F grippers and the EPick read the same way."""
+
+    gSTA: int
+    gOBJ: int
+
+    @property
+    def activated(self) -> bool:
+        return self.gSTA == 3
+
+    @property
+    def object_detected(self) -> bool:
+        """Stopped on an object (2F: fingers; EPick: vacuum reached): gOBJ 1 or 2."""
+        return self.gOBJ in (1, 2)
+
+
 @dataclass(frozen=True)
-class GripperStatus:
+class GripperStatus(RobotiqStatusBits):
     """The 6 status bytes of a Robotiq 2F, decoded."""
 
     gACT: int
@@ -63,16 +79,8 @@ class GripperStatus:
     gCU: int
 
     @property
-    def activated(self) -> bool:
-        return self.gSTA == 3
-
-    @property
     def moving(self) -> bool:
         return self.gGTO == 1 and self.gOBJ == 0
-
-    @property
-    def object_detected(self) -> bool:
-        return self.gOBJ in (1, 2)
 
 
 def decode_status(data: bytes, device: str = "gripper", operation: str = "decode") -> GripperStatus:
