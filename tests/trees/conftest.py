@@ -8,10 +8,10 @@ from executive.clock import ManualClock
 from executive.config import PlannerConfig
 from executive.planner import Planner
 from hal.cell import Cell, RecognitionStationInfo
-from hal.interfaces import Arm, SuctionCup
+from hal.interfaces import Arm, Scale, SuctionCup
 from hal.registry import LocationInfo
 from hal.safety import SafetyEnvelope, WorkspaceBox
-from hal.types import GuardedMoveResult, Pose, SuctionReading
+from hal.types import GuardedMoveResult, Pose, ScaleReading, SuctionReading
 from trees.context import TaskContext
 
 
@@ -76,15 +76,36 @@ class ScriptedSuction(SuctionCup):
         return SuctionReading(50.0 if self.sealed else 2.0, self.sealed, self.is_on, 0.0)
 
 
+class FixedScale(Scale):
+    """A scale that reads whatever the test sets `grams` to."""
+
+    def __init__(self, grams):
+        super().__init__("tote_scale")
+        self.grams = grams
+
+    def _reading(self):
+        return ScaleReading(self.grams, True, 0.0)
+
+    def _tare(self):
+        pass
+
+    def _zero(self):
+        pass
+
+
 @pytest.fixture
 def scripted():
-    def make(good_spots=(), surface_z=lambda x, y: 0.03):
+    def make(good_spots=(), surface_z=lambda x, y: 0.03, tote_grams=None):
+        """A cell of a scripted arm and suction cup; `tote_grams` puts a FixedScale under the tote."""
         arm = ScriptedArm(surface_z)
         suction = ScriptedSuction(arm, good_spots)
+        devices = {"arm": arm, "suction": suction}
         tote = LocationInfo("tote", "source", (0.0, 0.0, 0.0), (0.6, 0.4), 0.12)
+        if tote_grams is not None:
+            devices["tote_scale"] = FixedScale(tote_grams)
+            tote.scale = "tote_scale"
         bin_a = LocationInfo("bin-a", "storage", (0.0, 0.5, 0.0), (0.6, 0.4), 0.12)
-        cell = Cell({"arm": arm, "suction": suction}, {"tote": tote, "bin-a": bin_a},
-                    RecognitionStationInfo((0.6, 0.0, 0.5), ()))
+        cell = Cell(devices, {"tote": tote, "bin-a": bin_a}, RecognitionStationInfo((0.6, 0.0, 0.5), ()))
         cell.start()
         clock = ManualClock()
         planner = Planner(PlannerConfig(), clock)

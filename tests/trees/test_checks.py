@@ -5,36 +5,14 @@ import pytest
 from py_trees.common import Status
 
 from executive.state import StateTracker
-from hal.interfaces import Scale
-from hal.types import ScaleReading
 from perception.types import RecognitionResult
 from trees.checks import SinglePick, StillHolding
-
-
-class FixedScale(Scale):
-    def __init__(self, grams):
-        super().__init__("tote_scale")
-        self.grams = grams
-
-    def _reading(self):
-        return ScaleReading(self.grams, True, 0.0)
-
-    def _tare(self):
-        pass
-
-    def _zero(self):
-        pass
 
 
 @pytest.fixture
 def cell_with_scale(scripted):
     def make(grams_now, good_spots=((0.6, 0.0),)):
-        task, events = scripted(good_spots=good_spots)
-        scale = FixedScale(grams_now)
-        scale.configure()
-        scale.activate()
-        task.cell.devices["tote_scale"] = scale
-        task.cell.locations["tote"].scale = "tote_scale"
+        task, events = scripted(good_spots=good_spots, tote_grams=grams_now)
         task.state = StateTracker.for_locations(task.cell.locations, {"tote": ["cup"]}, {"cup": 0.2})
         py_trees.blackboard.Blackboard.clear()
         return task, events

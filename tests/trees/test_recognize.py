@@ -5,8 +5,8 @@ import pytest
 from py_trees.common import Status
 
 from hal.cell import RecognitionStationInfo
-from hal.interfaces import RGBDCamera, Scale
-from hal.types import Intrinsics, RGBDFrame, ScaleReading
+from hal.interfaces import RGBDCamera
+from hal.types import Intrinsics, RGBDFrame
 from trees.recognize import Recognize
 
 UP = np.array([[1.0, 0, 0, 0.6], [0, 1.0, 0, 0.0], [0, 0, 1.0, 0.08], [0, 0, 0, 1]])  # at z 0.08, looking up
@@ -35,21 +35,6 @@ class UpCamera(RGBDCamera):
         return UP
 
 
-class FixedScale(Scale):
-    def __init__(self, grams):
-        super().__init__("tote_scale")
-        self.grams = grams
-
-    def _reading(self):
-        return ScaleReading(self.grams, True, 0.0)
-
-    def _tare(self):
-        pass
-
-    def _zero(self):
-        pass
-
-
 class ScriptedRecognizer:
     """Visual distances per look, in order; the last one repeats."""
 
@@ -65,13 +50,11 @@ class ScriptedRecognizer:
 @pytest.fixture
 def station(scripted):
     def make(looks, masses, grams_after):
-        task, events = scripted()
-        cam, scale = UpCamera(), FixedScale(grams_after)
-        for dev in (cam, scale):
-            dev.configure()
-            dev.activate()
-        task.cell.devices.update({"rec_cam": cam, "tote_scale": scale})
-        task.cell.locations["tote"].scale = "tote_scale"
+        task, events = scripted(tote_grams=grams_after)
+        cam = UpCamera()
+        cam.configure()
+        cam.activate()
+        task.cell.devices["rec_cam"] = cam
         task.cell.recognition = RecognitionStationInfo((0.6, 0.0, 0.5), ("rec_cam",))
         task.recognizer = ScriptedRecognizer(looks)
         task.masses = masses
