@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from hal.backends import modbus_rtu as mb
 from hal.errors import ProtocolError
 from sim.devices import modbus_server
+from scripted_port import ScriptedPort
 
 H = bytes.fromhex
 
@@ -109,27 +110,6 @@ def test_arbitrary_bytes_with_a_valid_crc_only_ever_raise_protocol_error(body):
     try:
         mb.parse_response("gripper", "fuzz", H("09 04 07 D0 00 03 B1 CE"), mb.with_crc(body))
     except ProtocolError:
-        pass
-
-
-class ScriptedPort:
-    """A pyserial-like port that answers every write with `reply`, then nothing."""
-
-    def __init__(self, reply: bytes) -> None:
-        self.reply, self.buf, self.timeout, self.written = reply, b"", 0.0, b""
-
-    def reset_input_buffer(self):
-        self.buf = b""
-
-    def write(self, data):
-        self.written += data
-        self.buf = self.reply
-
-    def read(self, n):
-        out, self.buf = self.buf[:n], self.buf[n:]
-        return out
-
-    def close(self):
         pass
 
 

@@ -15,6 +15,7 @@ from hal.interfaces import LifecycleState
 from hal.registry import BackendContext
 from hal.safety import SafetyEnvelope
 from sim.devices.mtsics_emulator import FixedLoad, MTSICSEmulator
+from scripted_port import ScriptedPort
 
 
 # -- lines of the reference manual -----------------------------------------------------------
@@ -199,24 +200,6 @@ def test_disconnect_during_a_reading_reconnects(emulator, scale):
     emulator.faults.inject("disconnect")
     assert scale.reading().grams == pytest.approx(1234.56)
     assert scale.state is LifecycleState.ACTIVE
-
-
-class ScriptedPort:
-    def __init__(self, reply: bytes) -> None:
-        self.reply, self.buf, self.timeout = reply, b"", 0.0
-
-    def reset_input_buffer(self):
-        self.buf = b""
-
-    def write(self, data):
-        self.buf = self.reply
-
-    def read(self, n):
-        out, self.buf = self.buf[:n], self.buf[n:]
-        return out
-
-    def close(self):
-        pass
 
 
 @settings(max_examples=300, deadline=None)
