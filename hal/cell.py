@@ -86,6 +86,10 @@ class Cell:
     def storage(self) -> list[str]:
         return [n for n, loc in self.locations.items() if loc.kind == "storage"]
 
+    def boxes(self) -> list[str]:
+        """The order boxes of a pick task, in deployment order."""
+        return [n for n, loc in self.locations.items() if loc.kind == "box"]
+
     def start(self) -> None:
         """Configure and activate every device; on failure close what was started, then raise."""
         try:

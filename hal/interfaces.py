@@ -156,6 +156,9 @@ class Arm(Device):
     """A position-controlled arm moving a tool centre point (TCP) in world coordinates.
 
     Every motion is checked against the safety envelope before the backend sees it.
+    An arm may carry several tools (the ARC cell's suction cup and parallel jaws), each
+    with its own TCP: `tools()` names them, `set_tool` makes one the TCP that poses and
+    moves refer to. An arm with one tool calls it "tool0".
     """
 
     role = "arm"
@@ -164,6 +167,31 @@ class Arm(Device):
         super().__init__(name)
         self.safety = safety or SafetyEnvelope()
         self._speed = speed if speed is not None else self.safety.max_speed
+        self._tool: str | None = None
+
+    def tools(self) -> tuple[str, ...]:
+        """Names of the tools this arm carries, the first being active after configure."""
+        return self._tools()
+
+    @property
+    def tool(self) -> str:
+        """The active tool (its TCP is what poses and moves refer to)."""
+        return self._tool if self._tool is not None else self.tools()[0]
+
+    def set_tool(self, name: str) -> None:
+        """Make `name` the active tool; a tool change of the backend may move nothing else."""
+        if name not in self.tools():
+            raise ValueError(f"{self.name}: no tool {name!r}; tools are {list(self.tools())}")
+        if name == self.tool:
+            return
+        self._call("set_tool", self._set_tool, name)
+        self._tool = name
+
+    def _tools(self) -> tuple[str, ...]:
+        return ("tool0",)
+
+    def _set_tool(self, name: str) -> None:
+        """Switch the backend's TCP. Single-tool arms never get here."""
 
     @property
     def speed(self) -> float:

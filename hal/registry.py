@@ -67,10 +67,10 @@ class Option:
 
 @dataclass
 class LocationInfo:
-    """A place objects rest in (tote, storage bin), as the deployment declares it."""
+    """A place objects rest in (tote, storage bin, order box), as the deployment declares it."""
 
     name: str
-    kind: str  # "source" or "storage"
+    kind: str  # "source" (the stow task's tote), "storage" (bins) or "box" (the pick task's order boxes)
     center: tuple[float, float, float]  # floor centre, metres
     size: tuple[float, float]  # inner x, y extent, metres
     wall_height: float

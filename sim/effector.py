@@ -32,7 +32,7 @@ class MoveOutcome:
     steps: int
 
 
-def _slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
+def slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
     d = float(np.dot(q0, q1))
     if d < 0.0:
         q1, d = -q1, -d
@@ -89,6 +89,10 @@ class Effector:
             p.resetBaseVelocity(self.held, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
         self.position, self.orientation = position, orientation
 
+    def teleport(self, position, orientation) -> None:
+        """Put the tool somewhere at once (a tool change, parking): no physics on the way."""
+        self._place(np.asarray(position, dtype=float), np.asarray(orientation, dtype=float))
+
     def _touching(self, others: list[int]) -> int | None:
         movers = [self.body, self.rod] + ([self.held] if self.held is not None else [])
         for other in others:
@@ -116,7 +120,7 @@ class Effector:
         for i in range(1, n + 1):
             t = i / n
             pos = start_p + t * (goal_p - start_p)
-            q = _slerp(start_q, goal_q, t)
+            q = slerp(start_q, goal_q, t)
             prev_p, prev_q = self.position, self.orientation
             self._place(pos, q)
             p.stepSimulation(physicsClientId=self.client)

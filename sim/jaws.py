@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim.effector import slerp
 from sim.pb import p
 
 FINGER_SIZE = (0.06, 0.012, 0.036)  # 6 x 3.6 cm fingers, as the paper's baseline assumes
@@ -111,25 +112,63 @@ class JawGripper:
             p.stepSimulation(physicsClientId=self.client)
         self.steps += steps
 
-    def move(self, position, orientation, speed: float, guarded: bool, max_steps: int = 20000) -> tuple[bool, float]:
+    def move(self, position, orientation, speed: float, guarded: bool, max_steps: int = 20000,
+             carried: frozenset[int] = frozenset()) -> tuple[bool, float]:
         """Drive the palm along a straight line at `speed`; `guarded` stops at the first contact
-        of the palm or fingers with anything. Returns (hit, distance travelled)."""
-        start = self.position.copy()
+        of the palm, the fingers or a `carried` body with anything else, backing off to the
+        last free increment (as the suction tool does). Contacts between the fingers and what
+        they carry are the grasp, not a collision. Returns (hit, distance travelled)."""
+        start, start_q = self.position.copy(), self.orientation.copy()
         goal = np.asarray(position, dtype=float)
-        q = np.asarray(orientation, dtype=float)
+        goal_q = np.asarray(orientation, dtype=float)
+        goal_q = goal_q / np.linalg.norm(goal_q)
         dist = float(np.linalg.norm(goal - start))
-        n = int(min(max(np.ceil(dist / max(speed * self.time_step, 1e-6)), 1), max_steps))
+        rot = 2 * np.arccos(min(1.0, abs(float(np.dot(start_q, goal_q)))))
+        # a smooth start and stop (smoothstep: the peak speed is 1.5 x the mean), as an arm's
+        # trajectory generator would: a jump to full speed would shake a held object loose
+        n = int(min(max(np.ceil(1.5 * dist / max(speed * self.time_step, 1e-6)), rot / (2.0 * self.time_step), 1),
+                    max_steps))
+        prev = start
         for i in range(1, n + 1):
-            target = start + (goal - start) * i / n
+            u = i / n
+            s = u * u * (3.0 - 2.0 * u)
+            target = start + (goal - start) * s
+            q = slerp(start_q, goal_q, s)
             p.changeConstraint(self.constraint, target.tolist(), q.tolist(), maxForce=self.palm_force,
                                physicsClientId=self.client)
             p.stepSimulation(physicsClientId=self.client)
             self.steps += 1
             self.position, self.orientation = target, q
-            if guarded and p.getContactPoints(bodyA=self.body, physicsClientId=self.client):
-                return True, float(np.linalg.norm(target - start))
+            if guarded and self._in_contact(carried):
+                p.changeConstraint(self.constraint, prev.tolist(), q.tolist(), maxForce=self.palm_force,
+                                   physicsClientId=self.client)
+                self.position = prev
+                self._settle(10)
+                return True, float(np.linalg.norm(prev - start))
+            prev = target
+        self.orientation = goal_q
         self._settle(30)  # let the palm catch up with its constraint
         return False, dist
+
+    def _in_contact(self, carried: frozenset[int]) -> bool:
+        """Anything touching the jaws, or what they carry, that is not part of the grasp."""
+        for c in p.getContactPoints(bodyA=self.body, physicsClientId=self.client):
+            if c[2] not in carried:
+                return True
+        for body in carried:
+            for c in p.getContactPoints(bodyA=body, physicsClientId=self.client):
+                if c[2] != self.body and c[2] not in carried:
+                    return True
+        return False
+
+    def teleport(self, position, orientation) -> None:
+        """Put the jaws somewhere at once (a tool change, parking): no physics on the way."""
+        pos, q = np.asarray(position, dtype=float), np.asarray(orientation, dtype=float)
+        p.resetBasePositionAndOrientation(self.body, pos.tolist(), q.tolist(), physicsClientId=self.client)
+        p.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+        p.changeConstraint(self.constraint, pos.tolist(), q.tolist(), maxForce=self.palm_force,
+                           physicsClientId=self.client)
+        self.position, self.orientation = pos, q
 
     def actual_pose(self) -> tuple[np.ndarray, np.ndarray]:
         pos, orn = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)

@@ -15,6 +15,7 @@ import numpy as np
 from sim.pb import p
 
 from sim.effector import Effector
+from sim.jaws import JawGripper
 from sim.layout import BinSpec, CameraSpec, CellLayout, overhead_cameras
 from sim.objects import ObjectSpec
 from sim.render import render
@@ -22,6 +23,11 @@ from sim.render import render
 log = logging.getLogger(__name__)
 
 TIME_STEP = 1.0 / 240.0
+#: Where the tool not in use waits: far beside the cell, out of every camera's view.
+PARK_POSITION = (3.0, 0.0, 0.6)
+#: Simulated seconds a tool change takes (the real cell flips its suction cup or swaps tools).
+TOOL_CHANGE_S = 1.0
+TOOLS = ("suction", "gripper")
 
 
 @dataclass
@@ -33,7 +39,7 @@ class SimObject:
 class SimWorld:
     def __init__(self, layout: CellLayout, objects: list[ObjectSpec], seed: int = 0,
                  source: str = "tote", depth_noise: float = 0.0, settle_steps: int = 480,
-                 camera_resolution: tuple[int, int] = (640, 480)) -> None:
+                 camera_resolution: tuple[int, int] = (640, 480), fill: dict[str, int] | None = None) -> None:
         self.layout = layout
         self.seed = seed
         # pybullet is not thread-safe: device emulators serving this world from their own
@@ -58,8 +64,18 @@ class SimWorld:
         for cam in layout.station.cameras():
             self.cameras[cam.name] = cam
         self.effector = Effector(self.client, TIME_STEP, start=layout.home)
+        self.jaws = JawGripper(self.client, TIME_STEP, start=PARK_POSITION)
+        self.tool = "suction"  # which tool the arm moves: the suction effector or the jaws
+        self.last_held: int | None = None  # the body most recently picked by either tool
         self.objects: dict[str, SimObject] = {}
-        self._spawn(objects, layout.bin(source), settle_steps)
+        # `fill` drops the objects, in order, that many into each named bin; else all into `source`
+        start = 0
+        for bin_name, count in (fill or {source: len(objects)}).items():
+            self._spawn(objects[start:start + count], layout.bin(bin_name), 0)
+            start += count
+        if start != len(objects):
+            raise ValueError(f"fill places {start} objects but {len(objects)} were given")
+        self.step(settle_steps)
 
     # -- construction ---------------------------------------------------------------
     def _build_floor(self) -> None:
@@ -102,7 +118,8 @@ class SimWorld:
             p.changeVisualShape(body, -1, rgbaColor=[*spec.color, 1.0], physicsClientId=self.client)
             self.objects[spec.name] = SimObject(spec, body)
             self.step(60)
-        self.step(settle_steps)
+        if settle_steps:
+            self.step(settle_steps)
 
     def set_pose(self, name: str, position, orientation=(0.0, 0.0, 0.0, 1.0), settle_steps: int = 120) -> None:
         """Teleport an object (scripted scenes, tests) and let it settle."""
@@ -120,7 +137,55 @@ class SimWorld:
     @property
     def time(self) -> float:
         """Simulated seconds since the world was built (effector moves included)."""
-        return (self.steps + self.effector.steps) * TIME_STEP
+        return (self.steps + self.effector.steps + self.jaws.steps) * TIME_STEP
+
+    # -- tools ----------------------------------------------------------------------
+    def tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Position and orientation (x, y, z, w) of the active tool's centre point."""
+        t = self.effector if self.tool == "suction" else self.jaws
+        return t.position.copy(), t.orientation.copy()
+
+    def set_tool(self, name: str) -> None:
+        """Change tools: the new one takes the old one's pose, the old one is parked.
+
+        Only an empty tool is changed (what a tool holds stays with it). Takes
+        `TOOL_CHANGE_S` of simulated time.
+        """
+        if name not in TOOLS:
+            raise KeyError(f"no tool {name!r}; tools are {list(TOOLS)}")
+        if name == self.tool:
+            return
+        if self.held_bodies():
+            raise RuntimeError(f"cannot change to {name!r} while the {self.tool} holds an object")
+        pos, orn = self.tool_pose()
+        park = np.asarray(PARK_POSITION, dtype=float)
+        if name == "gripper":
+            self.effector.release()
+            self.effector.teleport(park, orn)
+            self.jaws.teleport(pos, orn)
+        else:
+            self.jaws.teleport(park, orn)
+            self.effector.teleport(pos, orn)
+        self.tool = name
+        self.step(int(round(TOOL_CHANGE_S / TIME_STEP)))
+
+    def move_tool(self, position, orientation, speed: float, guarded: bool) -> tuple[bool, np.ndarray, np.ndarray, float]:
+        """Move the active tool in a straight line; -> (hit, position, orientation, travelled)."""
+        if self.tool == "suction":
+            out = self.effector.move(position, orientation, speed, guarded, self.obstacles())
+            return out.hit, out.position, out.orientation, out.travelled
+        hit, travelled = self.jaws.move(position, orientation, speed, guarded,
+                                        carried=frozenset(self.jaws_held()))
+        return hit, self.jaws.position.copy(), self.jaws.orientation.copy(), travelled
+
+    def jaws_held(self) -> list[int]:
+        """Objects of the scene between the closed fingers."""
+        bodies = {o.body for o in self.objects.values()}
+        return [b for b in self.jaws.between_fingers() if b in bodies]
+
+    def held_bodies(self) -> list[int]:
+        held = [self.effector.held] if self.effector.held is not None else []
+        return held + [b for b in self.jaws_held() if b not in held]
 
     # -- queries --------------------------------------------------------------------
     def body_of(self, name: str) -> int:
@@ -147,11 +212,24 @@ class SimWorld:
     def contents(self, bin_name: str) -> list[str]:
         """Objects resting in a bin now (the held object is in no bin)."""
         spec = self.layout.bin(bin_name)
-        held = self.effector.held
-        return sorted(n for n, o in self.objects.items() if o.body != held and spec.contains(self.position(n)))
+        held = set(self.held_bodies())
+        return sorted(n for n, o in self.objects.items() if o.body not in held and spec.contains(self.position(n)))
 
     def held_object(self) -> str | None:
-        return None if self.effector.held is None else self.name_of(self.effector.held)
+        held = self.held_bodies()
+        return self.name_of(held[0]) if held else None
+
+    def activate_suction(self):
+        """Vacuum on at the suction effector; -> the seal model's verdict."""
+        seal = self.effector.activate_suction(self.masses(), self.porous())
+        self.note_picked()
+        return seal
+
+    def note_picked(self) -> None:
+        """Remember what a tool holds now as the last picked object (ground truth for scoring)."""
+        held = self.held_bodies()
+        if held:
+            self.last_held = held[0]
 
     def bin_mass(self, bin_name: str) -> tuple[float, bool]:
         """Total mass (kg) resting in a bin, and whether everything in it is still."""

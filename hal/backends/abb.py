@@ -89,7 +89,7 @@ class AbbRapidArm(Arm):
         self.orientation_speed = float(orientation_speed)
         proto.encode_set_zone(zone)  # validates the name
         self.zone = zone
-        self.tool = _frame(tool, "tool")
+        self.tool_frame = _frame(tool, "tool")
         self.work_object = _frame(work_object, "work_object")
         self.connect_timeout = float(connect_timeout)
         self.reply_timeout = float(reply_timeout)
@@ -158,7 +158,7 @@ class AbbRapidArm(Arm):
             # the server may still be finishing with a previous client (SERVER.mod serves one at a time)
             first = max(self.reply_timeout, deadline - time.monotonic())
             self._transact(operation, proto.encode_ping(), proto.PING, first)
-            pos, q = proto.to_rapid(self.tool[0], self.tool[1])
+            pos, q = proto.to_rapid(self.tool_frame[0], self.tool_frame[1])
             self._transact(operation, proto.encode_set_tool(pos, q), proto.SET_TOOL, self.reply_timeout)
             pos, q = proto.to_rapid(self.work_object[0], self.work_object[1])
             self._transact(operation, proto.encode_set_wobj(pos, q), proto.SET_WOBJ, self.reply_timeout)

@@ -39,6 +39,7 @@ from sim.layout import BinSpec, CellLayout, RecognitionStation
 from sim.objects import default_object_set
 from sim.product_images import render_product_images
 from sim.render import cam_to_world
+from sim.world import TOOLS as SIM_TOOLS
 from sim.world import SimWorld
 
 WORLD_KEY = "sim.world"
@@ -49,6 +50,8 @@ SIM_SECTION_OPTIONS: dict[str, Option] = {
     "porous_fraction": Option(float, 0.1, "share of objects suction cannot seal on"),
     "depth_noise": Option(float, 0.0, "std dev of depth noise, metres"),
     "camera_width": Option(int, 640, "overhead camera width, pixels (height is 3/4 of it)"),
+    "fill": Option(dict, None, "objects dropped into each location, e.g. {bin-a = 10, bin-b = 10} "
+                               "(default: `objects` into the source)"),
 }
 
 
@@ -71,10 +74,25 @@ def build_world(context: BackendContext) -> SimWorld:
             source = loc.name
     station_point = tuple(context.sections.get("recognition", {}).get("present_point", (0.6, 0.0, 0.5)))
     layout = CellLayout(bins=tuple(bins), station=RecognitionStation(present_point=station_point))
-    objects = default_object_set(s["seed"], s["objects"], porous_fraction=s["porous_fraction"])
+    fill = _fill(s["fill"], context) if s["fill"] else None
+    count = sum(fill.values()) if fill else s["objects"]
+    objects = default_object_set(s["seed"], count, porous_fraction=s["porous_fraction"])
     width = int(s["camera_width"])
     return SimWorld(layout, objects, seed=s["seed"], source=source or bins[0].name,
-                    depth_noise=s["depth_noise"], camera_resolution=(width, width * 3 // 4))
+                    depth_noise=s["depth_noise"], camera_resolution=(width, width * 3 // 4), fill=fill)
+
+
+def _fill(fill: dict, context: BackendContext) -> dict[str, int]:
+    """`[sim] fill`, checked: known locations, non-negative counts."""
+    out = {}
+    for name, count in fill.items():
+        if name not in context.locations:
+            raise DeviceFault("sim", "configure", f"[sim] fill: no location {name!r}; "
+                                                  f"locations are {sorted(context.locations)}")
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            raise DeviceFault("sim", "configure", f"[sim] fill.{name}: expected a non-negative integer, got {count!r}")
+        out[name] = count
+    return out
 
 
 def shared_world(context: BackendContext) -> SimWorld:
@@ -124,21 +142,33 @@ class SimArm(_SimDevice, Arm):
     def from_config(cls, name: str, options: dict[str, Any], context: BackendContext) -> "SimArm":
         return cls(name, context.safety, context, options.get("home"), options.get("speed"))
 
+    def _on_configure(self) -> None:
+        super()._on_configure()
+        self._tool = self.world.tool
+
+    def _tools(self) -> tuple[str, ...]:
+        return SIM_TOOLS
+
+    def _set_tool(self, name: str) -> None:
+        try:
+            self.world.set_tool(name)
+        except RuntimeError as exc:  # holding something: a tool change would drop it
+            raise DeviceFault(self.name, "set_tool", str(exc)) from exc
+
     def _pose(self) -> Pose:
-        e = self.world.effector
-        return Pose.from_arrays(e.position, e.orientation)
+        return Pose.from_arrays(*self.world.tool_pose())
 
     def _joints(self) -> tuple[float, ...]:
-        e = self.world.effector  # a floating tool: its "joints" are its 7 pose coordinates
-        return tuple(float(v) for v in (*e.position, *e.orientation))
+        pos, orn = self.world.tool_pose()  # a floating tool: its "joints" are its 7 pose coordinates
+        return tuple(float(v) for v in (*pos, *orn))
 
     def _move_to(self, target: Pose, speed: float) -> Pose:
-        out = self.world.effector.move(target.position, target.orientation, speed, False, self.world.obstacles())
-        return Pose.from_arrays(out.position, out.orientation)
+        _, pos, orn, _ = self.world.move_tool(target.position, target.orientation, speed, False)
+        return Pose.from_arrays(pos, orn)
 
     def _guarded_move(self, target: Pose, speed: float) -> GuardedMoveResult:
-        out = self.world.effector.move(target.position, target.orientation, speed, True, self.world.obstacles())
-        return GuardedMoveResult(out.hit, Pose.from_arrays(out.position, out.orientation), out.travelled)
+        hit, pos, orn, travelled = self.world.move_tool(target.position, target.orientation, speed, True)
+        return GuardedMoveResult(hit, Pose.from_arrays(pos, orn), travelled)
 
     def _home_pose(self) -> Pose:
         home = self._home if self._home is not None else self.world.layout.home
@@ -164,7 +194,7 @@ class SimSuctionCup(_SimDevice, SuctionCup):
 
     def _set(self, on: bool) -> SuctionReading:
         if on:
-            self.world.effector.activate_suction(self.world.masses(), self.world.porous())
+            self.world.activate_suction()
         else:
             self.world.effector.release()
             self.world.step(60)  # the object settles where it was let go
@@ -178,30 +208,41 @@ class SimSuctionCup(_SimDevice, SuctionCup):
 
 
 class SimGripper(_SimDevice, ParallelGripper):
-    """Minimal for now: reports finger width; the effector has no jaws yet."""
+    """The world's parallel jaws (sim/jaws.py): they hold by friction and finger force.
 
-    OPTIONS = {"max_width": Option((int, float), 0.085, "full opening, metres")}
+    The arm moves them when its tool is "gripper"; `object_detected` means the fingers
+    stopped on something before closing fully.
+    """
 
-    def __init__(self, name: str, context: BackendContext, max_width: float = 0.085) -> None:
+    OPTIONS = {"max_width": Option((int, float), None, "full opening, metres (default: the jaws' own)")}
+
+    def __init__(self, name: str, context: BackendContext, max_width: float | None = None) -> None:
         ParallelGripper.__init__(self, name)
         self._bind(context)
-        self.max_width = float(max_width)
-        self._width = self.max_width
+        self.max_width = None if max_width is None else float(max_width)
 
     @classmethod
     def from_config(cls, name: str, options: dict[str, Any], context: BackendContext) -> "SimGripper":
-        return cls(name, context, options.get("max_width", 0.085))
+        return cls(name, context, options.get("max_width"))
+
+    def _on_configure(self) -> None:
+        super()._on_configure()
+        if self.max_width is None:
+            self.max_width = self.world.jaws.max_width
 
     def _open(self, width: float | None) -> GripperReading:
-        self._width = self.max_width if width is None else float(np.clip(width, 0.0, self.max_width))
+        w = self.max_width if width is None else float(np.clip(width, 0.0, self.max_width))
+        self.world.jaws.open(w)
         return self._reading()
 
     def _close_jaws(self, force: float | None) -> GripperReading:
-        self._width = 0.0
+        self.world.jaws.close()
+        self.world.note_picked()
         return self._reading()
 
     def _reading(self) -> GripperReading:
-        return GripperReading(self._width, False, self.world.time)
+        r = self.world.jaws.reading()
+        return GripperReading(r.width, r.object_detected, self.world.time)
 
 
 class SimScale(_SimDevice, Scale):
@@ -328,7 +369,7 @@ class SimGroundTruth(_SimDevice, GroundTruth):
         return self.world.held_object()
 
     def _last_picked(self) -> str | None:
-        body = self.world.effector.last_held
+        body = self.world.last_held
         return None if body is None else self.world.name_of(body)
 
     def _contents(self, location: str) -> list[str]:

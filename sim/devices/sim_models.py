@@ -57,7 +57,7 @@ class SimSuctionModel:
 
     def grip(self) -> SuctionState:
         with world_lock(self.world):
-            self.world.effector.activate_suction(self.world.masses(), self.world.porous())
+            self.world.activate_suction()
             return self.state()
 
     def release(self) -> SuctionState:

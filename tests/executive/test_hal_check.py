@@ -80,4 +80,4 @@ def test_the_real_cell_example_configures_the_abb_driver():
     options = _Reader(Path("arc-cell.example.toml")).options(arm, AbbRapidArm.OPTIONS, "devices.arm")
     dev = AbbRapidArm("arm", SafetyEnvelope(max_speed=0.5), **options)
     assert dev.endpoint == "192.168.125.1:5000" and dev.logger_port == 5001
-    assert dev.tool[0] == (0.0, 0.0, 0.32)
+    assert dev.tool_frame[0] == (0.0, 0.0, 0.32)
