@@ -72,6 +72,9 @@ class PerceptionConfig:
     max_proposals: int = 100  # per view: enough to cover every object, so suppression leaves alternatives
     proposal_spacing_px: int = 12  # non-maximum suppression radius, pixels
     lip_margin_px: int = 6  # suction spots at least this far inside an object's image outline
+    max_grasp_proposals: int = 30  # parallel-jaw grasps proposed per perception
+    grasp_spacing_cells: int = 10  # grasp centres at least this far apart, heightmap cells
+    target_weight: float = 0.7  # pick task: share of a proposal's score that depends on looking like a target
     empty_cells: int = 150  # fewer foreground heightmap cells than this: the source is empty
 
 
@@ -376,7 +379,7 @@ def _locations(r: _Reader, raw: dict, devices: dict[str, DeviceConfig]) -> dict[
             _expect_device(r, devices, scale, "scale", f"{prefix}.scale")
         out[name] = LocationInfo(
             name=name,
-            kind=r.get(loc, "kind", prefix, str, choices=("source", "storage")),
+            kind=r.get(loc, "kind", prefix, str, choices=("source", "storage", "box")),
             center=r.vector(loc, "center", prefix, 3),
             size=r.vector(loc, "size", prefix, 2, positive=True),
             wall_height=r.get(loc, "wall_height", prefix, float, positive=True),

@@ -4,6 +4,8 @@
     runs/<id>/artifacts/    pictures the trace refers to (heightmaps, recognition crops)
     runs/<id>/summary.json  what happened, in numbers
     runs/<id>/trace.html    the trace viewer, with `RunOptions.html` (`pickfirst run --html`)
+    runs/<id>/task/         pick task drawn in sim: its item location and order files
+    runs/<id>/item_location_file.json   pick task: where everything is at the end (ARC)
 
 The cell is always closed, and the summary written, however the run ends (finished,
 budget, attempts exhausted, an exception): nothing is lost on a fault.
@@ -26,6 +28,8 @@ from py_trees.common import Status
 from executive.cell_builder import build_cell
 from executive.clock import Clock, SourceClock, WallClock
 from executive.config import Deployment
+from executive.goals import PickGoal, StowGoal
+from executive.pick_task import PickSetup, prepare_pick, write_final_locations
 from executive.planner import Planner
 from executive.state import StateTracker
 from executive.trace import TraceRecorder
@@ -35,7 +39,7 @@ from hal.interfaces import LifecycleState
 from perception.recognition import ProductIndex
 from trees.base import clear_task_blackboard
 from trees.context import PerceptionSettings, TaskContext
-from trees.stow import create_stow_tree
+from trees.stow import TREES
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +52,9 @@ class RunOptions:
     runs_dir: Path = Path("runs")
     run_id: str | None = None
     html: Path | bool | None = None  # True: runs/<id>/trace.html; a path: there; None/False: no viewer
+    task: str = "stow"  # "stow" or "pick"
+    task_file: Path | None = None  # pick: ARC task files (a directory or a combined JSON file)
+    order_items: int = 5  # pick in sim without a task file: items in the drawn order
 
 
 @dataclass
@@ -96,7 +103,10 @@ def _progress(stream: TextIO) -> Callable[[str], None]:
 
 
 def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Run the stow task to the end; returns the summary (also written to summary.json)."""
+    """Run the task of `options.task` (stow by default) to the end; returns the summary
+    (also written to summary.json)."""
+    if options.task not in TREES:
+        raise ValueError(f"unknown task {options.task!r}; tasks are {sorted(TREES)}")
     say = say or _progress(sys.stderr)
     run_id = options.run_id or new_run_id()
     run_dir = Path(options.runs_dir) / run_id
@@ -110,34 +120,48 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
     except OSError:
         cell.close()
         raise
-    summary: dict[str, Any] = {"run_id": run_id, "deployment": str(deployment.path), "task": "stow",
+    summary: dict[str, Any] = {"run_id": run_id, "deployment": str(deployment.path), "task": options.task,
                                "status": "error"}
     recorder = None
     initial: list[str] | None = None
     state: StateTracker | None = None
+    pick: PickSetup | None = None
     stats = RunStats()
     try:
         cell.start()
         truth = cell.ground_truth
         clock = _task_clock(deployment, cell)
         source = cell.source()
-        initial = truth.contents(source) if truth is not None else None
         items = cell.catalog.items()
         planner = Planner(deployment.planner, clock)
         masses = {it.name: it.mass for it in items}
-        # a stow task starts with every catalog item in the source, as ARC's stow task lists the tote's items
-        state = StateTracker.for_locations(cell.locations, {source: list(masses)}, masses)
+        if options.task == "pick":
+            seed = options.seed if options.seed is not None else int(deployment.sections.get("sim", {}).get("seed", 0))
+            pick = prepare_pick(cell, options.task_file, run_dir, seed, options.order_items)
+            state = StateTracker.for_locations(cell.locations, pick.initial, masses)
+            goal: Any = PickGoal(pick.targets, cell.storage(), planner, state)
+            initial = [i for loc in cell.storage() for i in pick.initial.get(loc, [])]
+            where = f"{len(pick.targets)} ordered items, {len(initial)} objects in {', '.join(cell.storage())}"
+        else:
+            initial = truth.contents(source) if truth is not None else None
+            # a stow task starts with every catalog item in the source, as ARC's stow task lists the tote's items
+            state = StateTracker.for_locations(cell.locations, {source: list(masses)}, masses)
+            goal = StowGoal(source, cell.storage(), planner, state)
+            where = f"{'?' if initial is None else len(initial)} objects in {source}"
         task = TaskContext(
             cell=cell, planner=planner, clock=clock, budget_s=budget,
             perception=PerceptionSettings(**deployment.perception.__dict__),
             recognizer=ProductIndex([(it.name, it.images) for it in items]),
-            masses=masses, state=state, started_at=clock.now(),
+            masses=masses, state=state, started_at=clock.now(), goal=goal,
+            product_images={it.name: list(it.images) for it in items},
         )
         clear_task_blackboard()
-        tree = py_trees.trees.BehaviourTree(create_stow_tree())
+        tree = py_trees.trees.BehaviourTree(TREES[options.task]())
         header = {"deployment": {"path": str(deployment.path), "name": deployment.name},
-                  "task": {"kind": "stow", "budget_s": budget, "seed": options.seed, "objects": options.objects},
+                  "task": {"kind": options.task, "budget_s": budget, "seed": options.seed, "objects": options.objects},
                   "run_id": run_id}
+        if pick is not None:
+            header["task"].update(task_files=str(pick.files), order=pick.targets)
         recorder = TraceRecorder(run_dir / "trace.jsonl", tree, header, clock, artifacts=True)
         task.cell = recorder.trace_devices(cell)  # every HAL call of the tree becomes a trace event
 
@@ -149,8 +173,7 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
 
         task.emit = emit
         tree.setup(task=task)
-        say(f"pickfirst: stow run {run_id}: {len(items)} catalog items, "
-            f"{'?' if initial is None else len(initial)} objects in {source}, budget {budget:.0f} s")
+        say(f"pickfirst: {options.task} run {run_id}: {len(items)} catalog items, {where}, budget {budget:.0f} s")
         reason = _tick_until_done(tree, deployment.run.max_attempts, stats, say, clock, task)
         summary["status"] = reason
     except KeyboardInterrupt:
@@ -158,6 +181,8 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
         raise
     finally:
         summary.update(_summarise(cell, stats, wall_start, initial, state, injected))
+        if pick is not None and state is not None:
+            summary.update(_summarise_pick(pick, state, cell, run_dir))
         try:
             cell.close()
         finally:
@@ -259,8 +284,35 @@ def _summarise(cell: Cell, stats: RunStats, wall_start: float, initial: list[str
             if state is not None:
                 actual = {name: sorted(truth.contents(name)) for name in cell.locations}
                 out["state_matches_truth"] = state.snapshot() == actual
+                if not out["state_matches_truth"]:  # say where the simulator has things, to see what went wrong
+                    out["truth"] = actual
+                    tracked = {item for items in state.snapshot().values() for item in items}
+                    out["lost"] = sorted(tracked - {item for items in actual.values() for item in items})
         except Exception as exc:  # the summary is written even when the simulator is gone
             log.warning("ground truth unavailable for the summary: %s", exc)
     attempts = out["attempts_total"]
     out["success_rate"] = round(out["successes_total"] / attempts, 4) if attempts else None
+    return out
+
+
+def _summarise_pick(pick: PickSetup, state: StateTracker, cell: Cell, run_dir: Path) -> dict[str, Any]:
+    """The order's outcome, and the final item location file ARC asked for."""
+    snapshot = state.snapshot()
+    delivered = sorted(item for item, box in pick.targets.items() if item in snapshot.get(box, []))
+    out: dict[str, Any] = {
+        "order": {"items": len(pick.targets), "delivered": len(delivered),
+                  "remaining": sorted(set(pick.targets) - set(delivered)), "task_files": str(pick.files)},
+    }
+    truth = cell.ground_truth
+    if truth is not None and truth.state is LifecycleState.ACTIVE:
+        try:
+            out["order"]["delivered_truth"] = sum(1 for item, box in pick.targets.items()
+                                                  if item in truth.contents(box))
+        except Exception as exc:
+            log.warning("ground truth unavailable for the order summary: %s", exc)
+    try:
+        out["item_location_file"] = str(write_final_locations(pick, snapshot, cell.source(),
+                                                              run_dir / "item_location_file.json"))
+    except OSError as exc:
+        log.warning("final item location file not written: %s", exc)
     return out

@@ -53,6 +53,8 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
             self.bb.register_key(key=key, access=Access.WRITE)
         if "fault" not in self.WRITES:
             self.bb.register_key(key="fault", access=Access.WRITE)
+        if "source" not in self.WRITES and "source" not in self.READS:
+            self.bb.register_key(key="source", access=Access.READ)
         self.task: TaskContext | None = None
 
     def setup(self, **kwargs) -> None:
@@ -75,6 +77,10 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
 
     def step(self) -> Status:
         raise NotImplementedError
+
+    def source(self) -> str:
+        """The location this attempt picks from (`choose source` sets it; the cell's source by default)."""
+        return self.read("source") or self.task.cell.source()
 
     def read(self, key: str, default=None):
         """A blackboard value of this behaviour's namespace, or `default` if unset."""

@@ -1,6 +1,6 @@
 """Checks in transfer: is the object still held, is it one object? (issue: failure recovery)
 
-    still holding?   vacuum lost on the way: the object dropped. The source scale says
+    still holding?   vacuum or grip lost on the way: the object dropped. The source scale says
                      whether it fell back into the source; either way the tree perceives
                      again next tick, and the state tracker marks the source touched.
     single pick?     the measured weight is well above the recognized item's (the
@@ -15,6 +15,7 @@ from py_trees.common import Status
 
 from trees.base import TaskBehaviour
 from trees.motion import above
+from trees.tools import holding, let_go, stop_holding
 
 BACK_IN_SOURCE_G = 20.0  # the source weighs within this of its reading before the pick
 
@@ -24,10 +25,10 @@ class StillHolding(TaskBehaviour):
 
     def step(self) -> Status:
         cell = self.task.cell
-        if cell.suction.reading().sealed:
+        if holding(cell):
             return Status.SUCCESS
-        cell.suction.off()
-        source = cell.source()
+        stop_holding(cell)
+        source = self.source()
         scale, before = cell.scale_of(source), self.read("source_grams_before")
         back = None
         if scale is not None and before is not None:
@@ -49,11 +50,11 @@ class SinglePick(TaskBehaviour):
         if result is None or not result.double_pick:
             return Status.SUCCESS
         cell, motion = self.task.cell, self.task.motion
-        source = cell.locations[cell.source()]
+        source = cell.locations[self.source()]
         arm = cell.arm
         arm.move_to(above(arm.pose().xyz, motion.safe_z))
         arm.move_to(above(np.asarray(source.center, dtype=float), motion.safe_z))
-        cell.suction.release()
+        let_go(cell)
         self.task.emit("put_back", location=source.name, reason="double pick",
                        measured_kg=result.measured_mass, name=result.name)
         self.feedback_message = (f"double pick ({result.measured_mass * 1000:.0f} g for {result.name}): "

@@ -1,4 +1,4 @@
-"""Checks that end a task: the source is empty, the time budget is spent."""
+"""Checks that end a task: the source is empty, the goal says it is done, the time budget is spent."""
 from __future__ import annotations
 
 from py_trees.common import Status
@@ -14,6 +14,17 @@ class SourceEmpty(TaskBehaviour):
     def step(self) -> Status:
         if self.read("source_empty", False):
             self.feedback_message = "source is empty"
+            return Status.SUCCESS
+        return Status.FAILURE
+
+
+class GoalReached(TaskBehaviour):
+    """SUCCESS once the task's goal says it is finished (a pick order fulfilled)."""
+
+    def step(self) -> Status:
+        why = self.task.goal.finished() if self.task.goal is not None else None
+        if why:
+            self.feedback_message = why
             return Status.SUCCESS
         return Status.FAILURE
 

@@ -37,6 +37,22 @@ class PlannerLike(Protocol):
     def placed(self, bin_name: str) -> int: ...
 
 
+class GoalLike(Protocol):
+    """executive.goals.StowGoal / PickGoal: what the task wants."""
+
+    kind: str
+
+    def next_source(self) -> str | None: ...
+
+    def finished(self) -> str | None: ...
+
+    def destination(self, item: str | None, source: str) -> str: ...
+
+    def wanted_in(self, location: str) -> list[str]: ...
+
+    def candidates(self, location: str) -> list[str] | None: ...
+
+
 class StateLike(Protocol):
     """executive.state.StateTracker, as the tree uses it."""
 
@@ -53,6 +69,9 @@ class PerceptionSettings:
     max_proposals: int = 100
     proposal_spacing_px: int = 12
     lip_margin_px: int = 6
+    max_grasp_proposals: int = 30
+    grasp_spacing_cells: int = 10  # grasp centres at least this far apart on the heightmap
+    target_weight: float = 0.7  # pick task: share of a proposal's score that depends on looking like a target
     empty_cells: int = 150
 
 
@@ -63,6 +82,13 @@ class MotionSettings:
     approach_overshoot: float = 0.03  # guarded move goes this far past the surface
     approach_speed: float = 0.15  # m/s for guarded approaches
     place_speed: float = 0.3
+    side_tilt_deg: float = 20.0  # suction side: the approach is this far below horizontal
+    grasp_depth: float = 0.03  # grasp down: finger tips this far below the object's top
+    grasp_margin: float = 0.02  # jaws open this much wider than the proposed opening
+    max_opening: float = 0.11  # the jaws' full opening, metres
+    finger_thickness: float = 0.012  # across the jaw: what a flush grasp slides along the wall
+    finger_floor_clearance: float = 0.004  # finger tips stop this far above the bin floor
+    flush_clearance: float = 0.003  # flush grasp: wall-side finger this far off the wall
 
 
 @dataclass
@@ -76,6 +102,8 @@ class TaskContext:
     recognizer: Any = None  # perception.recognition.ProductIndex, built by the runner
     masses: dict[str, float] = field(default_factory=dict)  # catalog weights, kg
     state: StateLike | None = None  # what is where; None: not tracked
+    goal: GoalLike | None = None  # what the task wants; None: stow from the cell's source
+    product_images: dict[str, list] = field(default_factory=dict)  # catalog images, for the target prior
     started_at: float = 0.0
     emit: Callable[..., None] = lambda kind, **data: None  # events for the trace
     sleep: Callable[[float], None] = time.sleep  # waits (recovery backoff); tests pass a fake

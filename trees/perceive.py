@@ -1,5 +1,7 @@
-"""Perceive the source bin: capture its cameras, fuse a heightmap, propose suction points."""
+"""Perceive the source bin: capture its cameras, fuse a heightmap, propose suction points and grasps."""
 from __future__ import annotations
+
+import dataclasses
 
 import cv2
 import numpy as np
@@ -7,11 +9,14 @@ from py_trees.common import Status
 
 from hal.types import RGBDFrame
 from perception.geometry import backproject, transform_points
+from perception.grasp import grasp_affordance, grasp_proposals
 from perception.heightmap import fuse_heightmap
 from perception.suction import suction_affordance, suction_proposals
-from perception.types import Bounds, CameraView
+from perception.target_prior import target_histogram, target_likelihood
+from perception.types import Bounds, CameraView, GraspProposal
 from trees.base import TaskBehaviour
 from trees.motion import above
+from trees.tools import can_grasp
 
 FLOOR_MARGIN = 0.006  # metres above the bin floor that count as an object
 WALL_MARGIN = 0.01  # metres inside the walls
@@ -47,6 +52,24 @@ def occupied_cells(heightmap, wall_margin: float) -> int:
     return int(np.count_nonzero(fg))
 
 
+class ChooseSource(TaskBehaviour):
+    """Where this attempt picks from: the goal's choice (the bin with the most wanted items
+    in a pick task), else the cell's source. FAILURE when the goal has nowhere to pick."""
+
+    WRITES = ("source",)
+
+    def step(self) -> Status:
+        goal = self.task.goal
+        source = goal.next_source() if goal is not None else self.task.cell.source()
+        if source is None:
+            self.feedback_message = "nowhere left to pick from"
+            return Status.FAILURE
+        self.bb.source = source
+        wanted = goal.wanted_in(source) if goal is not None else []
+        self.feedback_message = source + (f" ({len(wanted)} wanted there)" if wanted else "")
+        return Status.SUCCESS
+
+
 class CaptureSource(TaskBehaviour):
     """Move the arm home, out of the cameras' view; capture every camera over the
     source bin, and the source scale's reading."""
@@ -55,7 +78,7 @@ class CaptureSource(TaskBehaviour):
 
     def step(self) -> Status:
         cell = self.task.cell
-        source = cell.source()
+        source = self.source()
         cell.arm.move_to(above(cell.arm.pose().xyz, self.task.motion.safe_z))
         cell.arm.home()
         frames = [cam.capture() for cam in cell.cameras_of(source)]
@@ -77,7 +100,7 @@ class ProposeSuction(TaskBehaviour):
 
     def step(self) -> Status:
         cell, settings = self.task.cell, self.task.perception
-        loc = cell.locations[cell.source()]
+        loc = cell.locations[self.source()]
         bounds = location_bounds(loc.center, loc.size, loc.wall_height)
         inner = location_bounds(loc.center, loc.size, loc.wall_height, margin=WALL_MARGIN)
         views = [frame_to_view(f) for f in self.bb.frames]
@@ -105,3 +128,65 @@ class ProposeSuction(TaskBehaviour):
         self.bb.proposals = proposals
         self.feedback_message = f"{len(proposals)} suction proposals, {occupied} occupied cells"
         return Status.SUCCESS if proposals else Status.FAILURE
+
+
+class ProposeGrasps(TaskBehaviour):
+    """Parallel-jaw grasps (grasp down and flush) on the heightmap, added to the proposals.
+
+    Only in a cell that has jaws and an arm that can use them; always SUCCESS (a scene
+    without a grasp still has its suction proposals).
+    """
+
+    READS = ("heightmap", "proposals")
+    WRITES = ("proposals",)
+
+    def step(self) -> Status:
+        cell, settings = self.task.cell, self.task.perception
+        if not can_grasp(cell):
+            self.feedback_message = "no jaws in this cell"
+            return Status.SUCCESS
+        # the bin's inner wall faces show at the heightmap's edges: the walls, for the grasps, start inside them
+        gmap = grasp_affordance(self.bb.heightmap, wall_margin=WALL_MARGIN)
+        grasps = grasp_proposals(gmap, max_proposals=settings.max_grasp_proposals,
+                                 min_distance_px=settings.grasp_spacing_cells)
+        proposals = sorted(list(self.bb.proposals) + grasps, key=lambda p: -p.score)
+        self.bb.proposals = proposals
+        self.feedback_message = f"{len(grasps)} grasp proposals"
+        return Status.SUCCESS
+
+
+class PreferTargets(TaskBehaviour):
+    """Pick task: scale each proposal by how much its spot looks like a wanted item.
+
+    score x ((1 - w) + w x likelihood), w = `target_weight`, the likelihood from the
+    wanted items' product images back-projected onto the view the proposal came from
+    (the heightmap's colour image for grasps). Grasp first, recognize after: this only
+    makes a wanted object likelier to be the one picked. Nothing wanted here (a stow):
+    the proposals are left as they are.
+    """
+
+    READS = ("frames", "heightmap", "proposals")
+    WRITES = ("proposals",)
+
+    def step(self) -> Status:
+        goal, settings = self.task.goal, self.task.perception
+        wanted = goal.wanted_in(self.source()) if goal is not None else []
+        images = [im for name in wanted for im in self.task.product_images.get(name, [])]
+        if not images:
+            self.feedback_message = "no wanted items here" if not wanted else "no product images of the wanted items"
+            return Status.SUCCESS
+        hist = target_histogram(images)
+        views = [target_likelihood(f.color, hist) for f in self.bb.frames]
+        hm = self.bb.heightmap
+        top = target_likelihood(np.ascontiguousarray(hm.color), hist)
+        w = settings.target_weight
+        out = []
+        for prop in self.bb.proposals:
+            like = top if isinstance(prop, GraspProposal) or prop.view < 0 else views[prop.view]
+            u, v = prop.pixel
+            lik = float(like[int(np.clip(v, 0, like.shape[0] - 1)), int(np.clip(u, 0, like.shape[1] - 1))])
+            out.append(dataclasses.replace(prop, score=float(prop.score) * ((1.0 - w) + w * lik)))
+        out.sort(key=lambda p: -p.score)
+        self.bb.proposals = out
+        self.feedback_message = f"preferring {', '.join(wanted)}"
+        return Status.SUCCESS

@@ -1,42 +1,36 @@
-"""Choose a proposal and pick with suction: guarded approach, vacuum, check, lift."""
+"""Choose proposals and pick: the planner's alternatives, tried with their primitives, then lift."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from py_trees.common import Status
 
 from hal.errors import SafetyViolation
 from hal.types import Pose
-from perception.types import SuctionProposal
 from trees.base import TaskBehaviour
 from trees.motion import above, pose_along
+from trees.primitives import PRIMITIVES, Outcome, Place, overshoot_above_floor, suction_axis
+from trees.tools import GRIPPER_TOOL, holding, stop_holding
+
+__all__ = ["Pick", "SelectProposal", "PickWithPrimitives", "lift", "approach_axis", "overshoot_above_floor"]
 
 
 @dataclass(frozen=True)
 class Pick:
     """A held object: how it was picked and where the tool is."""
 
-    proposal: SuctionProposal
+    proposal: Any  # SuctionProposal or GraspProposal
     axis: tuple[float, float, float]  # approach direction
     contact: Pose  # tool pose at contact
+    tool: str = "suction"
 
 
-def approach_axis(proposal: SuctionProposal) -> np.ndarray:
-    """Against the surface normal: from above for suction down (normal within 40 degrees
-    of up), from the side for suction side, so the cup meets the surface square on."""
-    n = np.asarray(proposal.normal, dtype=float)
-    return -n / np.linalg.norm(n)
-
-
-def overshoot_above_floor(target: np.ndarray, axis: np.ndarray, overshoot: float, floor_z: float,
-                          clearance: float = 0.002) -> float:
-    """How far past the surface a guarded approach may aim without aiming into the bin floor."""
-    down = -float(axis[2])
-    if down <= 1e-6:
-        return overshoot
-    room = (float(target[2]) - floor_z - clearance) / down
-    return float(np.clip(room, 0.0, overshoot))
+def approach_axis(proposal, motion=None) -> np.ndarray:
+    """The direction a suction proposal is approached from (trees.primitives.suction_axis)."""
+    from trees.context import MotionSettings
+    return suction_axis(proposal, motion or MotionSettings())
 
 
 class SelectProposal(TaskBehaviour):
@@ -58,80 +52,93 @@ class SelectProposal(TaskBehaviour):
         return Status.SUCCESS
 
 
-class SuctionPick(TaskBehaviour):
-    """Try each alternative: approach, guarded move to contact, vacuum on, check the seal.
+class PickWithPrimitives(TaskBehaviour):
+    """Try each alternative with its primitive (trees/primitives.py) until one holds.
 
+    An attempt succeeds when the object is still held after the lift to travel height
+    (a grasp that slips out on the way up is a failed grasp, as the paper counts it).
     A failed alternative goes back to the planner (it suppresses that spot) and the next
-    is tried at once, as the paper's speed picking does with immediate vacuum feedback.
-    The guarded move aims `approach_overshoot` past the surface, but never into the bin
-    floor. An alternative whose approach the safety envelope would refuse is rejected
-    without moving: the planner suppresses it, but it is no attempt of its primitive.
+    is tried at once, as the paper's speed picking does with immediate feedback from the
+    vacuum or the finger gap. An alternative whose approach the safety envelope would
+    refuse is rejected without moving: the planner suppresses it, but it is no attempt
+    of its primitive.
     """
 
     READS = ("decision",)
     WRITES = ("pick",)
 
     def step(self) -> Status:
-        arm, suction, motion = self.task.cell.arm, self.task.cell.suction, self.task.motion
+        cell, motion = self.task.cell, self.task.motion
+        place = Place.of(cell, self.source())
         reasons = []
-        floor_z = self.task.cell.locations[self.task.cell.source()].center[2]
         for proposal in self.bb.decision.alternatives:
-            axis = approach_axis(proposal)
-            target = np.asarray(proposal.position, dtype=float)
-            pre = pose_along(target, axis, motion.approach_distance)
-            goal = pose_along(target, axis, -overshoot_above_floor(target, axis, motion.approach_overshoot, floor_z))
-            try:
-                arm.safety.check_move(arm.name, "guarded_move", pre, motion.approach_speed)
-                arm.safety.check_move(arm.name, "guarded_move", goal, motion.approach_speed)
-            except SafetyViolation as exc:
-                self.task.planner.reject(proposal, f"unsafe: {exc.detail}")
-                self.task.emit("rejected", primitive=proposal.primitive, reason=exc.detail,
-                               position=[round(float(v), 4) for v in proposal.position])
-                reasons.append(f"{proposal.primitive} refused: {exc.detail}")
+            primitive = PRIMITIVES[proposal.primitive]
+            refused = self._refused(primitive, proposal, place)
+            if refused:
+                reasons.append(refused)
                 continue
-            arm.move_to(above(arm.pose().xyz, motion.safe_z))
-            arm.move_to(above(pre.xyz, motion.safe_z, axis))
-            arm.move_to(pre)
-            result = arm.guarded_move(goal, motion.approach_speed)
-            if not result.hit:
-                reasons.append(self._attempt(proposal, False, "no contact", 0.0))
-                arm.move_to(pre)
-                continue
-            reading = suction.on()
-            if reading.sealed:
-                self.bb.pick = Pick(proposal, tuple(float(v) for v in axis), result.pose)
-                self.feedback_message = self._attempt(proposal, True, "sealed", reading.vacuum_kpa)
+            outcome = primitive.execute(cell, proposal, motion, place)
+            pick = None
+            if outcome.success:
+                pick = Pick(proposal, outcome.axis, outcome.contact, primitive.tool)  # type: ignore[arg-type]
+                if not lift(cell, pick, motion):
+                    outcome = Outcome(False, "lost during lift", None, outcome.axis, outcome.reading)
+            line = self._attempt(proposal, outcome)
+            if outcome.success:
+                self.bb.pick = pick
+                self.feedback_message = line
                 return Status.SUCCESS
-            suction.off()
-            reasons.append(self._attempt(proposal, False, "no seal", reading.vacuum_kpa))
-            arm.move_to(pre)
+            reasons.append(line)
         self.feedback_message = "; ".join(reasons) or "no alternatives"
         return Status.FAILURE
 
-    def _attempt(self, proposal: SuctionProposal, success: bool, reason: str, vacuum_kpa: float) -> str:
+    def _refused(self, primitive, proposal, place: Place) -> str:
+        """Why the safety envelope refuses this alternative's approach ("" if it does not)."""
+        arm, motion = self.task.cell.arm, self.task.motion
+        try:
+            for pose in primitive.waypoints(proposal, motion, place):
+                arm.safety.check_move(arm.name, "guarded_move", pose, motion.approach_speed)
+        except SafetyViolation as exc:
+            self.task.planner.reject(proposal, f"unsafe: {exc.detail}")
+            self.task.emit("rejected", primitive=proposal.primitive, reason=exc.detail,
+                           position=[round(float(v), 4) for v in proposal.position])
+            return f"{proposal.primitive} refused: {exc.detail}"
+        if proposal.primitive not in ("suction-down", "suction-side") and self.task.cell.gripper is None:
+            self.task.planner.reject(proposal, "no gripper in this cell")
+            return f"{proposal.primitive} refused: no gripper"
+        return ""
+
+    def _attempt(self, proposal, outcome: Outcome) -> str:
         """Tell the planner and the trace how one alternative went; returns a feedback line."""
-        self.task.planner.record(proposal, success, reason)
-        self.task.emit("attempt", primitive=proposal.primitive, success=success, reason=reason,
-                       score=round(float(proposal.score), 4), vacuum_kpa=round(float(vacuum_kpa), 2),
-                       position=[round(float(v), 4) for v in proposal.position])
-        return f"{proposal.primitive} {reason} ({vacuum_kpa:.0f} kPa)"
+        self.task.planner.record(proposal, outcome.success, outcome.reason)
+        jaws = proposal.primitive in ("grasp-down", "flush-grasp")
+        extra = ({"width_m": round(float(outcome.reading), 4)} if jaws
+                 else {"vacuum_kpa": round(float(outcome.reading), 2)})
+        self.task.emit("attempt", primitive=proposal.primitive, success=outcome.success, reason=outcome.reason,
+                       score=round(float(proposal.score), 4),
+                       position=[round(float(v), 4) for v in proposal.position], **extra)
+        shown = f"{outcome.reading * 1000:.0f} mm" if jaws else f"{outcome.reading:.0f} kPa"
+        return f"{proposal.primitive} {outcome.reason} ({shown})"
 
 
-class Lift(TaskBehaviour):
-    """Back out along the approach axis and up to travel height; the seal must hold."""
+SuctionPick = PickWithPrimitives  # the name of the suction-only era, kept for callers
 
-    READS = ("pick",)
 
-    def step(self) -> Status:
-        arm, suction, motion = self.task.cell.arm, self.task.cell.suction, self.task.motion
-        pick: Pick = self.bb.pick
-        back = pose_along(pick.contact.xyz, np.asarray(pick.axis), motion.approach_distance)
+def lift(cell, pick: Pick, motion) -> bool:
+    """Back out along the approach axis and up to travel height; True if the tool still holds.
+
+    The jaws keep their angle and go straight up; the cup backs out against its approach.
+    A lost object leaves the tool released (vacuum off, jaws open).
+    """
+    arm = cell.arm
+    back = pose_along(pick.contact.xyz, np.asarray(pick.axis), motion.approach_distance)
+    if pick.tool == GRIPPER_TOOL:
+        arm.move_to(Pose(back.position, pick.contact.orientation))
+        arm.move_to(Pose.from_arrays((back.xyz[0], back.xyz[1], motion.safe_z), pick.contact.orientation))
+    else:
         arm.move_to(back)
         arm.move_to(above(back.xyz, motion.safe_z))
-        reading = suction.reading()
-        if not reading.sealed:
-            suction.off()
-            self.feedback_message = "object lost during lift"
-            return Status.FAILURE
-        self.feedback_message = f"lifted, vacuum {reading.vacuum_kpa:.0f} kPa"
-        return Status.SUCCESS
+    if holding(cell):
+        return True
+    stop_holding(cell)
+    return False

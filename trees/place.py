@@ -1,4 +1,4 @@
-"""Place the held object in a storage bin: over a spot, lower until contact, release."""
+"""Place the held object where the task wants it: over a spot, lower until contact, release."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,32 +7,36 @@ from py_trees.common import Status
 from hal.types import Pose
 from trees.base import TaskBehaviour
 from trees.motion import above
+from trees.tools import let_go
 
 CONFIRM_FRACTION = 0.5  # the bin's scale must gain at least this share of the object's mass
 
 
 class PlaceInStorage(TaskBehaviour):
-    """The planner picks the bin and the spot; the bin's scale confirms the placement."""
+    """The goal says where the recognized object goes (a storage bin in a stow, the order's
+    box or back into another bin in a pick), the planner picks the spot; the destination's
+    scale confirms the placement."""
 
     READS = ("recognition",)
     WRITES = ("placed",)
 
     def step(self) -> Status:
         cell, motion, planner = self.task.cell, self.task.motion, self.task.planner
-        arm, suction = cell.arm, cell.suction
-        bin_name = planner.choose_bin(cell.storage())
+        arm = cell.arm
+        recognition = self.read("recognition")
+        name = recognition.name if recognition is not None else None
+        goal = self.task.goal
+        bin_name = goal.destination(name, self.source()) if goal is not None else planner.choose_bin(cell.storage())
         loc = cell.locations[bin_name]
         scale = cell.scale_of(bin_name)
         before = scale.reading().grams if scale is not None else None
         spot = planner.place_spot(loc.center, loc.size, planner.placed(bin_name))
-        arm.move_to(above(arm.pose().xyz, motion.safe_z))
-        arm.move_to(above(spot, motion.safe_z))
-        down = arm.guarded_move(Pose.from_arrays(spot + np.array([0, 0, 0.005]), above(spot, 0).orientation),
-                                motion.place_speed)
-        suction.release()
+        orientation = arm.pose().orientation  # the jaws keep their angle; the cup points down anyway
+        arm.move_to(Pose.from_arrays(above(arm.pose().xyz, motion.safe_z).xyz, orientation))
+        arm.move_to(Pose.from_arrays(above(spot, motion.safe_z).xyz, orientation))
+        down = arm.guarded_move(Pose.from_arrays(spot + np.array([0, 0, 0.005]), orientation), motion.place_speed)
+        let_go(cell)
         arm.move_to(above(down.pose.xyz, motion.safe_z))
-        recognition = self.read("recognition")
-        name = recognition.name if recognition is not None else None
         gained = None if before is None else (scale.reading().grams - before) / 1000.0
         expected = self.task.masses.get(name) if name else None
         confirmed = gained is None or expected is None or gained >= CONFIRM_FRACTION * expected
@@ -48,7 +52,7 @@ class PlaceInStorage(TaskBehaviour):
         state = self.task.state
         if state is None:
             return
-        source = self.task.cell.source()
+        source = self.source()
         change = state.move(name or "unknown", source, bin_name, self.task.clock.now())
         measured = {}
         if recognition is not None and recognition.measured_mass is not None:

@@ -54,22 +54,24 @@ class Recognize(TaskBehaviour):
         distances: dict[str, float] = {}
         seen = self._look(self.bb.recognition_frames, self.bb.tcp_at_capture, distances)
         measured = None
-        scale = cell.scale_of(cell.source())
+        scale = cell.scale_of(self.source())
         before = self.bb.source_grams_before
         if scale is not None and before is not None:
             measured = (before - scale.reading().grams) / 1000.0
         if not seen and measured is None:
             self.feedback_message = "object not visible and no scale"
             return Status.FAILURE
-        result = identify(distances, measured, self.task.masses)
+        allowed = self._candidates()
+        masses = self.task.masses if allowed is None else {n: m for n, m in self.task.masses.items() if n in allowed}
+        result = identify(self._among(distances, allowed), measured, masses)
         presentations, method = 1, "images and weight"
         while self._ambiguous(result) and presentations < self.PRESENTATIONS:
             seen += self._present_again(presentations, distances)
             presentations += 1
-            result = identify(distances, measured, self.task.masses)
+            result = identify(self._among(distances, allowed), measured, masses)
         if self._ambiguous(result) and measured is not None:
-            top = [n for n, _ in result.candidates[:self.WEIGHT_CANDIDATES] if n in self.task.masses]
-            by_weight = identify({}, measured, {n: self.task.masses[n] for n in top})
+            top = [n for n, _ in result.candidates[:self.WEIGHT_CANDIDATES] if n in masses]
+            by_weight = identify({}, measured, {n: masses[n] for n in top})
             if not self._ambiguous(by_weight):
                 result, method = by_weight, "weight among candidates"
         if self._ambiguous(result):
@@ -83,6 +85,16 @@ class Recognize(TaskBehaviour):
         extra = "" if presentations == 1 else f", {presentations} presentations"
         self.feedback_message = f"{result.name} ({result.confidence:.2f}{weight}{extra}; {method})"
         return Status.SUCCESS
+
+    def _candidates(self) -> set[str] | None:
+        """What the held object can be: what the state tracker lists where it came from."""
+        goal = self.task.goal
+        listed = goal.candidates(self.source()) if goal is not None else None
+        return None if not listed else set(listed)
+
+    @staticmethod
+    def _among(distances: dict[str, float], allowed: set[str] | None) -> dict[str, float]:
+        return dict(distances) if allowed is None else {n: d for n, d in distances.items() if n in allowed}
 
     def _ambiguous(self, result) -> bool:
         return result.name is None or result.confidence < self.AMBIGUOUS

@@ -21,6 +21,7 @@ from hal.errors import HalError
 from hal.interfaces import Arm, LifecycleState
 from trees.base import TaskBehaviour
 from trees.motion import above
+from trees.tools import holding, let_go
 
 BACKOFF_S = (0.05, 0.2, 0.8)  # waits before each reconnect attempt
 
@@ -75,11 +76,10 @@ class RecoverDevice(TaskBehaviour):
     def _home_and_put_back(self, arm: Arm) -> None:
         cell, motion = self.task.cell, self.task.motion
         arm.move_to(above(arm.pose().xyz, motion.safe_z))
-        suction = cell.suction
-        if suction.reading().sealed:  # still holding: back where it came from, then start over
-            source = cell.locations[cell.source()]
+        if holding(cell):  # still holding: back where it came from, then start over
+            source = cell.locations[self.source()]
             arm.move_to(above(np.asarray(source.center, dtype=float), motion.safe_z))
-            suction.release()
+            let_go(cell)
             self.task.emit("put_back", location=source.name, reason="arm fault")
         arm.home()
 

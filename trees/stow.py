@@ -1,22 +1,28 @@
-"""The stow tree: until the source is empty or time is up, pick, recognize, place.
+"""The task trees: until the task is done or time is up, pick, recognize, place.
 
-    stow (selector)
-    ├── source empty?          done: SUCCESS ends the task
-    ├── budget spent?          done: SUCCESS ends the task
-    ├── attempt succeeded? keep going (SuccessIsRunning)
-        └── attempt (sequence, memory)
-            ├── capture source
-            ├── propose suction    (sets source_empty when nothing is left)
-            ├── select proposal    (planner: scores, suppression, alternatives)
-            ├── suction pick       (guarded approach, vacuum, try alternatives)
-            ├── lift
-            ├── present to cameras
-            ├── still holding?     (dropped in transfer: perceive again)
-            ├── recognize          (product images + weight delta)
-            ├── single pick?       (a double pick goes back into the source)
-            └── place in storage
-    └── recovered? keep going (SuccessIsRunning)
-        └── recover            (trees/recovery.py: device faults)
+    stow (selector)                          pick (selector)
+    ├── source empty?                        ├── order fulfilled?    (the goal: every ordered
+    ├── budget spent?                        │                        item in its box)
+    ├── keep going (SuccessIsRunning)        ├── budget spent?
+    │   └── attempt                          ├── keep going ── attempt
+    └── recovered (SuccessIsRunning)         └── recovered ── recover
+        └── recover
+
+    attempt (sequence, memory)
+    ├── choose source      (stow: the tote; pick: the bin with the most wanted items)
+    ├── capture source
+    ├── propose suction    (sets source_empty when nothing is left)
+    ├── propose grasps     (grasp down and flush grasps, when the cell has jaws)
+    ├── prefer targets     (pick: proposals on what looks like a wanted item score higher)
+    ├── select proposal    (planner: scores, gammas, suppression, alternatives)
+    ├── pick with primitive (each alternative with its primitive, then lift: trees/primitives.py)
+    ├── present to cameras
+    ├── still holding?     (dropped in transfer: perceive again)
+    ├── recognize          (product images + weight delta, among what the source holds)
+    ├── single pick?       (a double pick goes back into the source)
+    └── place              (the goal's destination: a storage bin, the order's box, or
+                            back into another bin for a non-target)
+    recover: trees/recovery.py (device faults)
 
 One tick is one attempt. The root returns SUCCESS when the task is finished, RUNNING
 after a successful attempt or a recovered fault (the task goes on) and FAILURE after a
@@ -27,30 +33,47 @@ from __future__ import annotations
 import py_trees
 
 from trees.checks import SinglePick, StillHolding
-from trees.conditions import BudgetSpent, SourceEmpty
-from trees.perceive import CaptureSource, ProposeSuction
-from trees.pick import Lift, SelectProposal, SuctionPick
+from trees.conditions import BudgetSpent, GoalReached, SourceEmpty
+from trees.perceive import CaptureSource, ChooseSource, PreferTargets, ProposeGrasps, ProposeSuction
+from trees.pick import PickWithPrimitives, SelectProposal
 from trees.place import PlaceInStorage
 from trees.recognize import PresentToCameras, Recognize
 from trees.recovery import create_recovery_tree
 
 
-def create_stow_tree() -> py_trees.behaviour.Behaviour:
-    attempt = py_trees.composites.Sequence("attempt", memory=True, children=[
+def create_attempt() -> py_trees.behaviour.Behaviour:
+    """One grasp-first-then-recognize cycle, the same for both tasks (the goal differs)."""
+    return py_trees.composites.Sequence("attempt", memory=True, children=[
+        ChooseSource("choose source"),
         CaptureSource("capture source"),
         ProposeSuction("propose suction"),
+        ProposeGrasps("propose grasps"),
+        PreferTargets("prefer targets"),
         SelectProposal("select proposal"),
-        SuctionPick("suction pick"),
-        Lift("lift"),
+        PickWithPrimitives("pick with primitive"),
         PresentToCameras("present to cameras"),
         StillHolding("still holding?"),
         Recognize("recognize"),
         SinglePick("single pick?"),
-        PlaceInStorage("place in storage"),
+        PlaceInStorage("place"),
     ])
-    return py_trees.composites.Selector("stow", memory=False, children=[
-        SourceEmpty("source empty?"),
+
+
+def _task_tree(name: str, done: py_trees.behaviour.Behaviour) -> py_trees.behaviour.Behaviour:
+    return py_trees.composites.Selector(name, memory=False, children=[
+        done,
         BudgetSpent("budget spent?"),
-        py_trees.decorators.SuccessIsRunning("keep going", attempt),
+        py_trees.decorators.SuccessIsRunning("keep going", create_attempt()),
         py_trees.decorators.SuccessIsRunning("recovered", create_recovery_tree()),
     ])
+
+
+def create_stow_tree() -> py_trees.behaviour.Behaviour:
+    return _task_tree("stow", SourceEmpty("source empty?"))
+
+
+def create_pick_tree() -> py_trees.behaviour.Behaviour:
+    return _task_tree("pick", GoalReached("order fulfilled?"))
+
+
+TREES = {"stow": create_stow_tree, "pick": create_pick_tree}

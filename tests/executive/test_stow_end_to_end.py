@@ -25,7 +25,7 @@ def test_small_scene_is_stowed_completely_and_traced(tmp_path):
     assert summary["recognition_correct"] == 4 == summary["recognitions"]
     assert summary["successes_total"] == 4 <= summary["attempts_total"]
     assert summary["state_matches_truth"] is True and summary["state"]["tote"] == []
-    assert set(summary["attempts"]) <= {"suction-down", "suction-side"}
+    assert set(summary["attempts"]) <= {"suction-down", "suction-side", "grasp-down", "flush-grasp"}
     assert summary["sim_s"] > 0 and summary["wall_s"] > 0
     assert any("placed" in line for line in lines)  # progress was shown
 
@@ -36,7 +36,7 @@ def test_small_scene_is_stowed_completely_and_traced(tmp_path):
     header, rest = records[0], records[1:]
     assert header["kind"] == "header" and header["format"] == FORMAT
     names = [n["name"] for n in header["tree"]]
-    assert names[0] == "stow" and "suction pick" in names and "recognize" in names
+    assert names[0] == "stow" and "pick with primitive" in names and "recognize" in names
     ticks = [r for r in rest if r["kind"] == "tick"]
     assert ticks[-1]["status"] == "SUCCESS" and all(t["status"] != "SUCCESS" for t in ticks[:-1])
     ids = {n["id"] for n in header["tree"]}

@@ -69,10 +69,10 @@ def test_show_prints_the_tree_at_a_tick_as_plain_text_when_piped(small_run):
 
 def test_show_filters_by_node_name_and_jumps_to_failures(small_run):
     trace = load_trace(small_run)
-    out = cli("trace", "show", small_run, "--tick", 1, "--filter", "suction pick").stdout
+    out = cli("trace", "show", small_run, "--tick", 1, "--filter", "pick with primitive").stdout
     tree = [l for l in out.splitlines() if re.search(r"(\[o\]|\{-\}|\[-\]|-->|-\^-) ", l)]
-    assert len(tree) == 1 + len(trace.ancestors(matching_nodes(trace, "suction pick")[0]))
-    assert "suction pick" in tree[-1] and not any("capture source" in l for l in tree)
+    assert len(tree) == 1 + len(trace.ancestors(matching_nodes(trace, "pick with primitive")[0]))
+    assert "pick with primitive" in tree[-1] and not any("capture source" in l for l in tree)
     failures = cli("trace", "show", small_run, "--failures").stdout
     shown = [int(m) for m in re.findall(r"^tick (\d+) of", failures, re.M)]
     assert shown == [t.tick for t in trace.ticks if t.failed()] and shown
@@ -91,13 +91,13 @@ def test_stats_count_what_the_run_summary_counts(small_run):
     trace = load_trace(small_run)
     by_name = {n["name"]: n for n in stats["nodes"]}
     assert by_name["stow"]["ticks"] == len(trace.ticks)
-    place = by_name["place in storage"]
+    place = by_name["place"]
     assert place["success"] == summary["placed"] and place["max_s"] >= place["mean_s"] > 0
     assert stats["hal"]["arm.move_to"]["calls"] == sum(1 for e in trace.events
                                                        if e["type"] == "hal" and e["operation"] == "move_to"
                                                        and e["device"] == "arm")
     text = cli("trace", "stats", small_run).stdout
-    assert "primitives" in text and "suction pick" in text and "arm.move_to" in text
+    assert "primitives" in text and "pick with primitive" in text and "arm.move_to" in text
 
 
 def test_html_is_one_self_contained_file(small_run, tmp_path):
@@ -171,9 +171,9 @@ def test_navigation_steps_jumps_and_filters(small_run):
     assert fails, "the small run has failed ticks (the source found empty at the end at least)"
     assert next_failure(trace, -1) == fails[0] and prev_failure(trace, fails[0]) in (None, *fails)
     assert next_failure(trace, fails[-1]) is None
-    pick = matching_nodes(trace, "SUCTION pick")
-    assert [trace.nodes[i].name for i in pick] == ["suction pick"]
-    assert visible_nodes(trace, "suction pick") == {*pick, *trace.ancestors(pick[0])}
+    pick = matching_nodes(trace, "PICK with")
+    assert [trace.nodes[i].name for i in pick] == ["pick with primitive"]
+    assert visible_nodes(trace, "pick with primitive") == {*pick, *trace.ancestors(pick[0])}
 
     s = ShowState()
     for key, index in (("n", 1), ("RIGHT", 2), ("p", 1), ("LEFT", 0), ("LEFT", 0), ("G", last), ("g", 0)):
@@ -181,13 +181,13 @@ def test_navigation_steps_jumps_and_filters(small_run):
         assert s.index == index, key
     s = handle_key(trace, s, "f")
     assert s.index == fails[0]
-    for ch in "/suction pick":
+    for ch in "/pick with primitive":
         s = handle_key(trace, s, ch)
-    assert s.prompt == "/" and s.typed == "suction pick" and s.pattern == ""
+    assert s.prompt == "/" and s.typed == "pick with primitive" and s.pattern == ""
     s = handle_key(trace, s, "ENTER")
-    assert s.pattern == "suction pick" and s.prompt is None
+    assert s.pattern == "pick with primitive" and s.prompt is None
     tree = [l for l in render_tick(trace, s.index, pattern=s.pattern) if "--> " in l]
-    assert [l.split("--> ")[1].split(" ")[0] for l in tree] == ["suction"]  # only the match, with its ancestors
+    assert [l.split("--> ")[1].split(" ")[0] for l in tree] == ["pick"]  # only the match, with its ancestors
     s = handle_key(trace, s, "c")
     assert s.pattern == ""
     for key in (":", "2", "ENTER"):
@@ -241,8 +241,8 @@ def test_interactive_replay_on_a_terminal(small_run):
         _read_until(master, f"tick 2 of {last}")
         os.write(master, b"G")
         _read_until(master, f"tick {last} of {last}")
-        os.write(master, b"/lift\r")
-        screen = _read_until(master, "filter: lift")
+        os.write(master, b"/recognize\r")
+        screen = _read_until(master, "filter: recognize")
         os.write(master, b"q")
         assert proc.wait(timeout=30) == 0
     finally:

@@ -5,7 +5,7 @@ import pytest
 from py_trees.common import Status
 
 from perception.types import SUCTION_DOWN, SUCTION_SIDE, SuctionProposal
-from trees.pick import Lift, SelectProposal, SuctionPick, approach_axis, overshoot_above_floor
+from trees.pick import SelectProposal, SuctionPick, approach_axis, overshoot_above_floor
 
 
 def prop(x, y, score, primitive=SUCTION_DOWN, normal=(0.0, 0.0, 1.0), z=0.03):
@@ -99,17 +99,20 @@ def test_select_fails_when_everything_is_suppressed(scripted):
 def test_lift_fails_if_the_seal_is_lost(scripted):
     task, _ = scripted(good_spots=[(0.0, 0.0)])
     run(SelectProposal(), task, proposals=[prop(0.0, 0.0, 0.9)])
-    assert run(SuctionPick(), task) is Status.SUCCESS
     task.cell.suction.drop_on_lift = True
-    lift = Lift()
-    assert run(lift, task) is Status.FAILURE
-    assert lift.feedback_message == "object lost during lift"
+    pick = SuctionPick()
+    assert run(pick, task) is Status.FAILURE
+    assert pick.feedback_message.startswith("suction-down lost during lift")
     assert task.cell.suction.calls[-1] == "off"
+    assert [a.success for a in task.planner.history] == [False]  # a pick that slips is a failed attempt
 
 
-def test_the_cup_approaches_square_on_against_the_normal():
+def test_suction_down_approaches_square_on_and_suction_side_at_a_fixed_tilt():
     side = prop(0.0, 0.0, 0.5, SUCTION_SIDE, normal=(1.0, 0.0, 0.0))
-    assert np.allclose(approach_axis(side), (-1.0, 0.0, 0.0))
+    tilt = np.radians(20.0)  # MotionSettings.side_tilt_deg
+    assert np.allclose(approach_axis(side), (-np.cos(tilt), 0.0, -np.sin(tilt)))
+    leaning = approach_axis(prop(0.0, 0.0, 0.5, SUCTION_SIDE, normal=(0.0, 0.6, 0.8)))
+    assert np.allclose(leaning, (0.0, -np.cos(tilt), -np.sin(tilt)))  # from the side the face looks at
     tilted = approach_axis(prop(0, 0, 0.5, normal=(0.2, 0.0, 0.98)))
     assert np.allclose(tilted, -np.array([0.2, 0.0, 0.98]) / np.linalg.norm([0.2, 0.0, 0.98]))
 

@@ -1,0 +1,52 @@
+"""Which tool holds the object, and how to ask it: one place for tool-specific checks.
+
+The ARC cell's end-effector carries a suction cup and parallel jaws. The arm's active
+tool (`Arm.tool`) says which one holds what was picked: "gripper" means the jaws hold
+it (the fingers stopped on something), anything else (the sim's "suction", a
+single-tool arm's "tool0") means the suction cup does (the seal flag).
+"""
+from __future__ import annotations
+
+from hal.cell import Cell
+
+SUCTION_TOOL = "suction"
+GRIPPER_TOOL = "gripper"
+
+
+def can_grasp(cell: Cell) -> bool:
+    """The cell has parallel jaws and an arm that can make them its tool."""
+    return cell.gripper is not None and GRIPPER_TOOL in cell.arm.tools()
+
+
+def use_tool(cell: Cell, name: str) -> None:
+    """Make `name` the arm's tool when the arm has tools by that name (else leave it be)."""
+    if name in cell.arm.tools() and cell.arm.tool != name:
+        cell.arm.set_tool(name)
+
+
+def gripping(cell: Cell) -> bool:
+    """True when the jaws, not the suction cup, are the tool in use."""
+    return cell.arm.tool == GRIPPER_TOOL and cell.gripper is not None
+
+
+def holding(cell: Cell) -> bool:
+    """Does the active tool still hold something (seal flag, or fingers stopped on an object)?"""
+    if gripping(cell):
+        return cell.gripper.reading().object_detected  # type: ignore[union-attr]
+    return cell.suction.reading().sealed
+
+
+def let_go(cell: Cell) -> None:
+    """Release whatever the active tool holds: vacuum off and blow off, or open the jaws."""
+    if gripping(cell):
+        cell.gripper.open()  # type: ignore[union-attr]
+    else:
+        cell.suction.release()
+
+
+def stop_holding(cell: Cell) -> None:
+    """After a failed pick: vacuum off / jaws open, so the next try starts clean."""
+    if gripping(cell):
+        cell.gripper.open()  # type: ignore[union-attr]
+    else:
+        cell.suction.off()
