@@ -20,7 +20,7 @@ from sim.effector import slerp
 from sim.pb import p
 
 FINGER_SIZE = (0.06, 0.012, 0.036)  # 6 x 3.6 cm fingers, as the paper's baseline assumes
-PALM_SIZE = (0.06, 0.16, 0.02)
+PALM_SIZE = (0.06, 0.134, 0.02)  # no wider than the fingers fully open: a finger can slide along a wall
 
 
 @dataclass(frozen=True)
@@ -30,7 +30,7 @@ class JawReading:
 
 
 class JawGripper:
-    def __init__(self, client: int, time_step: float, max_width: float = 0.11, finger_force: float = 60.0,
+    def __init__(self, client: int, time_step: float, max_width: float = 0.11, finger_force: float = 100.0,
                  palm_force: float = 800.0, friction: float = 1.0,
                  start: tuple[float, float, float] = (0.6, 0.3, 0.6)) -> None:
         self.client = client

@@ -113,13 +113,20 @@ class SimWorld:
             y = cy + self.rng.uniform(-sy / 2 + margin, sy / 2 - margin)
             z = cz + 0.08 + 0.06 * i
             orn = p.getQuaternionFromEuler(self.rng.uniform(0, 2 * np.pi, 3).tolist())
-            body = p.loadURDF(spec.urdf, [x, y, z], orn, globalScaling=spec.scale, physicsClientId=self.client)
-            p.changeDynamics(body, -1, mass=spec.mass, lateralFriction=0.8, physicsClientId=self.client)
-            p.changeVisualShape(body, -1, rgbaColor=[*spec.color, 1.0], physicsClientId=self.client)
-            self.objects[spec.name] = SimObject(spec, body)
-            self.step(60)
+            self.add_object(spec, (x, y, z), orn, settle_steps=60)
         if settle_steps:
             self.step(settle_steps)
+
+    def add_object(self, spec: ObjectSpec, position, orientation=(0.0, 0.0, 0.0, 1.0), settle_steps: int = 120) -> None:
+        """Put one more object into the scene (scripted scenes, tests) and let it settle."""
+        if spec.name in self.objects:
+            raise ValueError(f"the scene already has an object named {spec.name!r}")
+        body = p.loadURDF(spec.urdf, list(position), list(orientation), globalScaling=spec.scale,
+                          physicsClientId=self.client)
+        p.changeDynamics(body, -1, mass=spec.mass, lateralFriction=0.8, physicsClientId=self.client)
+        p.changeVisualShape(body, -1, rgbaColor=[*spec.color, 1.0], physicsClientId=self.client)
+        self.objects[spec.name] = SimObject(spec, body)
+        self.step(settle_steps)
 
     def set_pose(self, name: str, position, orientation=(0.0, 0.0, 0.0, 1.0), settle_steps: int = 120) -> None:
         """Teleport an object (scripted scenes, tests) and let it settle."""

@@ -88,7 +88,7 @@ class MotionSettings:
     max_opening: float = 0.11  # the jaws' full opening, metres
     finger_thickness: float = 0.012  # across the jaw: what a flush grasp slides along the wall
     finger_floor_clearance: float = 0.004  # finger tips stop this far above the bin floor
-    flush_clearance: float = 0.003  # flush grasp: wall-side finger this far off the wall
+    flush_clearance: float = 0.001  # flush grasp: wall-side finger this far off the wall
 
 
 @dataclass

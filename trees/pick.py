@@ -132,11 +132,12 @@ def lift(cell, pick: Pick, motion) -> bool:
     """
     arm = cell.arm
     back = pose_along(pick.contact.xyz, np.asarray(pick.axis), motion.approach_distance)
+    # out of the clutter slowly (neighbours drag on the object), then at travel speed
     if pick.tool == GRIPPER_TOOL:
-        arm.move_to(Pose(back.position, pick.contact.orientation))
+        arm.move_to(Pose(back.position, pick.contact.orientation), motion.approach_speed)
         arm.move_to(Pose.from_arrays((back.xyz[0], back.xyz[1], motion.safe_z), pick.contact.orientation))
     else:
-        arm.move_to(back)
+        arm.move_to(back, motion.approach_speed)
         arm.move_to(above(back.xyz, motion.safe_z))
     if holding(cell):
         return True

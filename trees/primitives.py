@@ -7,8 +7,11 @@
     grasp down     jaws turned to the proposal's angle about gravity, opened to its
                    width plus a margin, guarded descent to the grasp depth, close;
                    the fingers stopping on something decides
-    flush grasp    jaws closing across the nearest bin wall, the wall-side finger slid
-                   down along the wall (a few mm off it) between wall and object, close
+    flush grasp    jaws fully open, closing across the nearest bin wall, the wall-side
+                   finger slid down along the wall (`flush_clearance` off it) into the gap
+                   between wall and object, close. It picks objects too close to a wall
+                   for the baseline's grasp down (which assumes 3.6 cm fingers beside the
+                   object); the gap must still take one finger (1.2 cm in sim)
 
 A primitive is told one proposal and returns an `Outcome`; it does not talk to the
 planner (the pick behaviour does). `waypoints()` are the poses a primitive will aim
@@ -182,11 +185,16 @@ class GraspPrimitive:
 
 
 class FlushGraspPrimitive(GraspPrimitive):
-    """The jaws close across the nearest wall; the wall-side finger slides down along it."""
+    """The jaws close across the nearest wall; the wall-side finger slides down along it.
+
+    The proposal gives where along the wall (and the object's top); across the wall the
+    jaws are placed from the bin's geometry, the wall finger's outer face
+    `flush_clearance` off the wall, so perception's error near the wall does not matter.
+    """
 
     def grasp_centre(self, proposal, motion: MotionSettings, place: Place) -> tuple[np.ndarray, float, float]:
         xy = np.asarray(proposal.position, dtype=float)[:2].copy()
-        opening = self.opening(proposal, motion)
+        opening = motion.max_opening  # fully open: the wall-side finger is then the jaws' outermost part
         # the nearest wall and the direction from it into the bin
         gaps = {(0, +1): xy[0] - place.x[0], (0, -1): place.x[1] - xy[0],
                 (1, +1): xy[1] - place.y[0], (1, -1): place.y[1] - xy[1]}

@@ -50,8 +50,8 @@ def test_closing_on_nothing_closes_fully(jaws_over_cube):
 def test_friction_decides_whether_a_heavy_object_stays(jaws_over_cube):
     world, g = jaws_over_cube(mass=1.0, friction=1.0)
     grasp_and_lift(world, g)
-    assert world.position("cube")[2] > 0.2  # 60 N on each side at friction 1.0 holds 1 kg
-    world, g = jaws_over_cube(mass=1.0, friction=0.1)
+    assert world.position("cube")[2] > 0.2  # 100 N on each side at friction 1.0 holds 1 kg easily
+    world, g = jaws_over_cube(mass=1.0, friction=0.03)
     grasp_and_lift(world, g)
-    assert world.position("cube")[2] < 0.05  # at friction 0.1 it slips out on the way up
+    assert world.position("cube")[2] < 0.05  # 2 x 100 N x 0.03 = 6 N < 9.8 N: it slips out on the way up
     assert g.reading().width < 0.004
