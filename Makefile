@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test test-slow system-deps bench clean
+.PHONY: venv demo test test-slow system-deps bench affordance-table clean
 
 venv: $(STAMP)
 
@@ -37,6 +37,13 @@ test-slow: $(STAMP) system-deps
 
 bench: $(STAMP)
 	$(BIN)/python -m bench.run_all
+
+# The baseline table (docs/datagen.md): a labelled sim test split of novel objects, then
+# the geometric suction and grasp baselines against it, Table 2 layout.
+AFFORDANCE_DATA ?= runs/affordance-data
+affordance-table: $(STAMP)
+	$(BIN)/pickfirst sim datagen --out $(AFFORDANCE_DATA) --split test --scenes 30 --seed 0 --workers 2 --overwrite
+	$(BIN)/pickfirst eval affordances --data $(AFFORDANCE_DATA) --split test --out runs/affordance-table
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

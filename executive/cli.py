@@ -25,6 +25,8 @@ COMMANDS = [
     "executive.commands.run",
     "executive.commands.trace",
     "executive.commands.hal",
+    "executive.commands.sim",
+    "executive.commands.eval",
 ]
 
 

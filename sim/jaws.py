@@ -19,7 +19,7 @@ import numpy as np
 from sim.effector import slerp
 from sim.pb import p
 
-FINGER_SIZE = (0.06, 0.012, 0.036)  # 6 x 3.6 cm fingers, as the paper's baseline assumes
+FINGER_SIZE = (0.06, 0.012, 0.036)  # 6 cm along the jaw, 1.2 cm thick, 3.6 cm tall (the baseline plans for 3.6 cm of room beside an object)
 PALM_SIZE = (0.06, 0.134, 0.02)  # no wider than the fingers fully open: a finger can slide along a wall
 
 

@@ -90,3 +90,56 @@ def default_object_set(seed: int, count: int = 10, porous_fraction: float = 0.1,
             porous=i in porous, known=i in known,
         ))
     return specs
+
+
+# -- known / novel pools (the data sets' held-out split) -------------------------------
+POOLS = ("known", "novel")
+
+
+def pool_indices(pool: str) -> list[int]:
+    """random_urdfs indices of a pool: "known" = even, "novel" = odd.
+
+    The paper evaluates on novel objects, never seen in training. The blobs are random
+    shapes, so index parity is as good a split as any, and it needs no seed: it cannot
+    change with a numpy version or a generator's settings.
+    """
+    if pool not in POOLS:
+        raise ValueError(f"object pool must be one of {POOLS}, got {pool!r}")
+    return list(range(0 if pool == "known" else 1, RANDOM_URDF_COUNT, 2))
+
+
+def pool_object_set(seed: int, count: int, pool: str, porous_fraction: float = 0.1,
+                    mass_range: tuple[float, float] = (0.05, 0.45),
+                    scale_range: tuple[float, float] = (0.6, 1.0)) -> list[ObjectSpec]:
+    """`count` random_urdfs blobs drawn from one pool (`pool_indices`), for the data sets.
+
+    Like `default_object_set` (distinct palette colours, masses spread over
+    `mass_range`, a `porous_fraction` of porous objects), but every object comes from
+    `pool` and is marked `known` accordingly, and each is scaled by a factor drawn from
+    `scale_range`: at scale 1 the blobs are 10-16 cm across, most of them wider than
+    the 11 cm jaw opening; the ARC items were mostly 5-15 cm.
+    """
+    indices = pool_indices(pool)
+    if not 0 <= count <= len(indices):
+        raise ValueError(f"object count must be in [0, {len(indices)}], got {count}")
+    lo_s, hi_s = scale_range
+    if not 0 < lo_s <= hi_s:
+        raise ValueError(f"scale_range must be 0 < low <= high, got {scale_range}")
+    rng = np.random.default_rng(seed)
+    chosen = rng.choice(indices, size=count, replace=False)
+    colors = rng.permutation(len(PALETTE))
+    slots = np.linspace(mass_range[0], mass_range[1], max(count, 1))
+    masses = rng.permutation(slots)[:count]
+    porous = set(rng.choice(count, size=int(round(porous_fraction * count)), replace=False).tolist()) if count else set()
+    scales = rng.uniform(lo_s, hi_s, size=count)
+    specs = []
+    for i in range(count):
+        cname, rgb = PALETTE[int(colors[i % len(PALETTE)])]
+        if i >= len(PALETTE):
+            cname = f"{cname}{i // len(PALETTE) + 1}"
+        index = int(chosen[i])
+        specs.append(ObjectSpec(
+            name=f"blob{index:03d}-{cname}", urdf=random_urdf(index), mass=round(float(masses[i]), 3), color=rgb,
+            porous=i in porous, known=pool == "known", scale=round(float(scales[i]), 3),
+        ))
+    return specs

@@ -15,6 +15,9 @@ ALLOWED = {
     "hal.backends": {"hal", "sim"},
     "trees": {"hal", "perception"},
     "executive": {"trees", "hal", "perception"},
+    # the `pickfirst sim ...` tools (data generation) drive the simulator itself: the one
+    # executive module allowed to import sim (docs/architecture.md)
+    "executive.commands.sim": {"trees", "hal", "perception", "sim"},
 }
 
 
@@ -39,6 +42,8 @@ def owner(path: Path) -> str:
     rel = path.relative_to(ROOT).parts
     if rel[:2] == ("hal", "backends"):
         return "hal.backends"
+    if rel == ("executive", "commands", "sim.py"):
+        return "executive.commands.sim"
     return rel[0]
 
 

@@ -1,0 +1,63 @@
+"""`pickfirst eval affordances`: the geometric baselines against a labelled data set.
+
+    pickfirst eval affordances --data DIR [--split test] [--out DIR] [--quiet]
+
+Scores the suction and grasp baselines of `perception` on every scene of DIR/<split>
+(perception.evaluation), prints the paper's Table 2 layout as Markdown (precision of
+the top-1, 1 %, 5 %, 10 % predictions; one row for the dense maps, one for the ranked
+proposals) followed by how many selected predictions were labelled behind each value,
+and with --out writes table.md, table.json (perception.metrics.table_json) and
+counts.json there. An incomplete data set is one line naming what is missing, exit
+status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from perception.errors import PerceptionInputError
+from perception.evaluation import counts_markdown, evaluate_split
+from perception.metrics import table_json, table_markdown
+
+EXIT_DATA = 2
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    ev = subparsers.add_parser("eval", help="evaluate perception against labelled data")
+    sub = ev.add_subparsers(dest="eval_command", required=True)
+    aff = sub.add_parser("affordances", help="suction and grasp baselines vs. a data set's labels (Table 2)")
+    aff.add_argument("--data", type=Path, required=True, help="data-set folder (pickfirst sim datagen --out)")
+    aff.add_argument("--split", default="test", help="split to evaluate (default test)")
+    aff.add_argument("--out", type=Path, help="write table.md, table.json and counts.json here")
+    aff.add_argument("--quiet", action="store_true", help="no progress lines")
+    aff.set_defaults(func=cmd_affordances)
+
+
+def report_markdown(evaluation) -> str:
+    """The table, then the labelled counts behind it and what the split holds."""
+    ev = evaluation
+    return (table_markdown(ev.results()) + "\nLabelled selections behind each value (TP / TP + FP):\n\n"
+            + counts_markdown(ev)
+            + f"\n{ev.split}: {ev.scenes} scenes, {ev.views} views; {ev.suction_trials} suction attempts "
+              f"({ev.suction_pixels['good']} good / {ev.suction_pixels['bad']} bad labelled pixels), "
+              f"{sum(ev.grasp_labels.values())} grasp attempts ({ev.grasp_labels['good']} good).\n")
+
+
+def cmd_affordances(args: argparse.Namespace) -> int:
+    say = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    try:
+        ev = evaluate_split(args.data, args.split, progress=say)
+    except (FileNotFoundError, PerceptionInputError) as exc:
+        print(f"pickfirst: eval affordances: {exc}", file=sys.stderr)
+        return EXIT_DATA
+    text = report_markdown(ev)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "table.md").write_text(text, encoding="utf-8")
+        (args.out / "table.json").write_text(table_json(ev.results()) + "\n", encoding="utf-8")
+        (args.out / "counts.json").write_text(json.dumps(ev.as_dict(), indent=2) + "\n", encoding="utf-8")
+    print(text, end="")
+    say(f"eval: {ev.scenes} scenes, {ev.views} views in {ev.seconds:.1f} s")
+    return 0

@@ -1,0 +1,124 @@
+"""`pickfirst sim datagen`: make a labelled affordance data set in the pybullet cell.
+
+    pickfirst sim datagen --out DIR [--scenes N] [--seed S] [--workers K] [--split train|test|both]
+                          [--objects N] [--suction-trials N] [--grasp-trials N] [--label-radius PX]
+                          [--porous-fraction F] [--depth-noise M] [--overwrite] [--quiet]
+
+The scenes, views and labels are made by `sim.datagen` (docs/datagen.md); this command
+adds each scene's fused heightmap (perception.dataset.write_heightmap) as the scene is
+written, since `sim` does not import perception, and shows progress on stderr: one
+line per scene, a total at the end.
+
+This is the one executive module that imports `sim` (the dependency rule's declared
+exception, docs/architecture.md): running a task never touches the simulator but
+through the HAL; this tool of the sim cell drives it directly.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from perception.dataset import write_heightmap
+
+EXIT_USAGE = 2
+
+
+def _datagen():
+    import sim.datagen  # here, not at the top: `pickfirst run` should not load the sim data tools
+
+    return sim.datagen
+
+
+def _non_negative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
+    return value
+
+
+def _fraction(text: str) -> float:
+    value = float(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a fraction in [0, 1], got {text}")
+    return value
+
+
+def _non_negative_float(text: str) -> float:
+    value = float(text)
+    if not value >= 0.0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative number, got {text}")
+    return value
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    sim = subparsers.add_parser("sim", help="tools of the pybullet cell")
+    sub = sim.add_subparsers(dest="sim_command", required=True)
+    dg = sub.add_parser("datagen", help="make a labelled suction / grasp data set (docs/datagen.md)")
+    dg.add_argument("--out", type=Path, required=True, help="data-set folder (one sub-folder per split)")
+    dg.add_argument("--scenes", type=_non_negative_int, default=10, help="scenes per split (default 10)")
+    dg.add_argument("--seed", type=_non_negative_int, default=0, help="base seed (default 0)")
+    dg.add_argument("--workers", type=_positive_int, default=1, help="worker processes (default 1)")
+    dg.add_argument("--split", choices=("train", "test", "both"), default="both",
+                    help="train (known objects), test (novel objects) or both (default)")
+    dg.add_argument("--objects", type=_non_negative_int, default=10, help="objects per scene (default 10)")
+    dg.add_argument("--suction-trials", type=_non_negative_int, default=100,
+                    help="suction attempts per view (default 100)")
+    dg.add_argument("--grasp-trials", type=_non_negative_int, default=40,
+                    help="parallel-jaw attempts per scene (default 40)")
+    dg.add_argument("--label-radius", type=_non_negative_int, default=2,
+                    help="pixels around a suction attempt that take its verdict (default 2; 0 = its pixel only)")
+    dg.add_argument("--porous-fraction", type=_fraction, default=0.1, help="porous objects (default 0.1)")
+    dg.add_argument("--depth-noise", type=_non_negative_float, default=0.0,
+                    help="std dev of rendered depth, metres (default 0)")
+    dg.add_argument("--overwrite", action="store_true", help="replace the split folders if they hold files")
+    dg.add_argument("--quiet", action="store_true", help="no progress lines, only the total")
+    dg.set_defaults(func=cmd_datagen)
+
+
+def cmd_datagen(args: argparse.Namespace) -> int:
+    datagen = _datagen()
+    try:
+        config = datagen.DatagenConfig(objects=args.objects, suction_trials=args.suction_trials,
+                                       grasp_trials=args.grasp_trials, label_radius_px=args.label_radius,
+                                       porous_fraction=args.porous_fraction, depth_noise=args.depth_noise)
+    except ValueError as exc:
+        print(f"pickfirst: sim datagen: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    splits = ["train", "test"] if args.split == "both" else [args.split]
+    total = args.scenes * len(splits)
+    done = 0
+    t0 = time.perf_counter()
+
+    def on_scene(s) -> None:
+        nonlocal done
+        write_heightmap(Path(s.split_dir), s.scene)
+        done += 1
+        if not args.quiet:
+            print(f"datagen {s.split}/{s.scene}: {s.objects} objects, suction {s.suction_good}/{s.suction_trials} "
+                  f"good, grasp {s.grasp_good}/{s.grasp_trials} good, {s.seconds:.1f} s [{done}/{total}]",
+                  file=sys.stderr, flush=True)
+
+    try:
+        summaries = datagen.generate(args.out, splits, args.scenes, args.seed, config, workers=args.workers,
+                                     on_scene=on_scene, overwrite=args.overwrite)
+    except FileExistsError as exc:
+        print(f"pickfirst: sim datagen: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    wall = time.perf_counter() - t0
+    for split in splits:
+        mine = [s for s in summaries if s.split == split]
+        st, sg = sum(s.suction_trials for s in mine), sum(s.suction_good for s in mine)
+        gt, gg = sum(s.grasp_trials for s in mine), sum(s.grasp_good for s in mine)
+        print(f"datagen {split}: {len(mine)} scenes, {st} suction attempts ({sg} good), {gt} grasp attempts "
+              f"({gg} good) -> {Path(args.out) / split}", file=sys.stderr)
+    print(f"datagen: {len(summaries)} scenes in {wall:.1f} s with {args.workers} worker(s)", file=sys.stderr)
+    return 0

@@ -1,0 +1,100 @@
+"""Parallel-jaw labels by trying: the sim jaws (sim.jaws) at a heightmap cell and angle.
+
+A trial at cell (col, row) and angle a (the direction the jaws close in, radians
+counter-clockwise from world +x, as perception.grasp): the jaws, opened to the trial
+width, are put over the cell's centre 2 cm above everything within 9 cm of it, turned
+so that they close along a; a guarded descent (stops at the first contact) to 4 cm
+below the top of what is under the cell (but no lower than 1 cm above the floor);
+close; lift 5 cm.
+Good when an object is still between the fingers after the lift and the fingers did
+not close fully (gap > the gripper's `closed_below`). Reasons: "held", "empty" (the
+fingers closed on nothing or it slipped out), "no-object" (something other than an
+object is between the fingers).
+
+Cells are sampled without looking at any prediction: uniformly among the cells whose
+ray straight down meets an object, each with one of the 8 angles r x 22.5 degrees
+(r < 8: a jaw at a and at a + 180 degrees is the same grasp). Every trial starts from
+the settled scene (pybullet restoreState), the jaws parked away from the bin.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.datagen.scene import Scene, ground_truth_heightmap
+from sim.pb import p
+
+N_ANGLES = 8  # jaw angles tried: r x 180 / 8 degrees
+DEPTH = 0.04  # how far below the top under the cell the finger tips aim
+FLOOR_CLEARANCE = 0.01
+CLEARANCE = 0.02  # the jaws start this far above the highest point within their reach
+REACH = 0.09  # metres from the centre: the open fingers' extent (5.5 cm + 1.2 cm, 3 cm along the jaw) and more
+SPEED = 0.5  # m/s: 2 mm per physics step
+LIFT = 0.05
+CLOSE_STEPS = 90  # the fingers close fully in ~66 steps
+OPEN_STEPS = 20
+
+
+@dataclass(frozen=True)
+class GraspTrial:
+    pixel: tuple[int, int]  # (col, row) heightmap cell
+    angle: float  # radians, jaw-closing direction from +x
+    width: float  # opening, metres
+    good: bool
+    reason: str
+    body: int | None  # the object held, if any
+
+
+def jaw_orientation(angle: float) -> tuple[float, float, float, float]:
+    """Quaternion of the jaws pointing down and closing along `angle` (their fingers slide
+    along the tool's y axis, which the plain downward pose puts along world -y)."""
+    return tuple(p.getQuaternionFromEuler([np.pi, 0.0, float(angle) - np.pi / 2]))  # type: ignore[return-value]
+
+
+def try_grasp(scene: Scene, x: float, y: float, angle: float, width: float, top: float,
+              clear_z: float) -> tuple[bool, str, int | None]:
+    """One grasp at world (x, y) along `angle`; `top` = height of what is under it,
+    `clear_z` = a height above everything. -> (good, reason, body held)."""
+    world = scene.world
+    p.restoreState(scene.state, physicsClientId=world.client)
+    jaws = world.jaws
+    q = jaw_orientation(angle)
+    floor = scene.grid.z[0]
+    jaws.teleport((x, y, clear_z), q)
+    jaws.open(width, steps=OPEN_STEPS)  # restoreState keeps the fingers' positions, not their motor targets
+    target = max(floor + FLOOR_CLEARANCE, floor + top - DEPTH)
+    jaws.move((x, y, target), q, SPEED, True)
+    jaws.close(steps=CLOSE_STEPS)
+    jaws.move((x, y, jaws.position[2] + LIFT), q, SPEED, False)
+    between = jaws.between_fingers()
+    objects = scene.object_bodies()
+    held = [b for b in between if b in objects]
+    if jaws.width() > jaws.closed_below and held:
+        return True, "held", int(held[0])
+    return False, ("no-object" if between and not held else "empty"), None
+
+
+def sample_cells(body_map: np.ndarray, bodies: set[int], n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(k, 2) cells (col, row) and (k,) angle indices, k <= n: cells over objects, uniformly."""
+    rows, cols = np.nonzero(np.isin(body_map, list(bodies)))
+    pick = rng.choice(rows.size, size=min(int(n), rows.size), replace=False) if rows.size else np.zeros(0, int)
+    angles = rng.integers(0, N_ANGLES, size=pick.size)
+    return np.stack([cols[pick], rows[pick]], axis=1), angles
+
+
+def run_grasp_trials(scene: Scene, n: int, width: float, rng: np.random.Generator) -> list[GraspTrial]:
+    """`n` grasp trials (fewer if fewer cells show an object) on the scene's heightmap grid."""
+    height, body_map = ground_truth_heightmap(scene.world.client, scene.grid)
+    cells, angle_idx = sample_cells(body_map, scene.object_bodies(), n, rng)
+    reach = int(np.ceil(REACH / scene.grid.resolution))
+    rows, cols = height.shape
+    trials = []
+    for (col, row), r in zip(cells, angle_idx):
+        x, y = scene.grid.cell_xy(int(row), int(col))
+        angle = float(r) * np.pi / N_ANGLES
+        near = height[max(0, row - reach):min(rows, row + reach + 1), max(0, col - reach):min(cols, col + reach + 1)]
+        clear_z = scene.grid.z[0] + float(near.max()) + CLEARANCE
+        good, reason, body = try_grasp(scene, x, y, angle, width, float(height[row, col]), clear_z)
+        trials.append(GraspTrial((int(col), int(row)), angle, float(width), good, reason, body))
+    return trials
