@@ -129,3 +129,27 @@ def test_injected_camera_and_arm_faults_are_recovered_and_nothing_is_lost(tmp_pa
     events = [r for r in read_trace(tmp_path / "f" / "trace.jsonl") if r.get("kind") == "event"]
     recovered = {e["device"] for e in events if e["type"] == "recovery" and e["ok"]}
     assert recovered == {"tote_cam_0", "arm"}
+
+
+FAULT_DEPLOYMENT = DEFAULT_DEPLOYMENT.parent / "sim-faults.toml"
+
+
+@pytest.mark.slow
+def test_acceptance_twenty_objects_known_and_novel(tmp_path):
+    """Issue #4: 20 objects (10 known, 10 novel) all stowed, >= 80% pick success, every identity right."""
+    summary, _ = stow(tmp_path, seed=7, objects=20)
+    assert summary["objects_stowed"] == 20 and summary["remaining"] == []
+    assert summary["recognition_correct"] == 20 == summary["recognitions"]
+    assert summary["success_rate"] >= 0.8, summary["attempts"]
+    assert summary["state_matches_truth"] is True
+
+
+@pytest.mark.slow
+def test_acceptance_twenty_objects_with_camera_disconnects_and_an_arm_fault(tmp_path):
+    """Issue #4: a camera disconnect about every 10 picks and one arm fault; nothing is lost."""
+    summary = run_stow(load_deployment(FAULT_DEPLOYMENT), RunOptions(runs_dir=tmp_path, run_id="faults"),
+                       lambda line: None)
+    assert summary["objects_stowed"] == 20 and summary["remaining"] == []
+    assert summary["faults_injected"] >= 3 and summary["faults"] == summary["faults_injected"]
+    assert summary["recoveries"] == summary["faults_injected"] and summary["recoveries_failed"] == 0
+    assert summary["state_matches_truth"] is True
