@@ -57,6 +57,7 @@ class PlannerConfig:
     """The paper's task-planner heuristics; every value can be set in `[planner]`."""
 
     suppression_radius: float = 0.02  # metres: no retry of a primitive this close to its failure
+    leak_suppression_radius: float = 0.06  # metres: ...and this close after a leak (contact, partial vacuum)
     alternatives: int = 3  # proposals handed to the tree per attempt (speed picking)
     alternative_spacing: float = 0.03  # metres between those alternatives
     suction_first_s: float = 180.0  # at the start of a task, grasp primitives are scaled by...
@@ -72,6 +73,7 @@ class PerceptionConfig:
     max_proposals: int = 100  # per view: enough to cover every object, so suppression leaves alternatives
     proposal_spacing_px: int = 12  # non-maximum suppression radius, pixels
     lip_margin_px: int = 6  # suction spots at least this far inside an object's image outline
+    seal_check: bool = True  # re-score suction proposals by a seal check on the depth (perception.suction_quality)
     max_grasp_proposals: int = 30  # parallel-jaw grasps proposed per perception
     grasp_spacing_cells: int = 10  # grasp centres at least this far apart, heightmap cells
     target_weight: float = 0.7  # pick task: share of a proposal's score that depends on looking like a target
@@ -288,12 +290,15 @@ def _faults(r: _Reader, raw: dict, devices: dict[str, DeviceConfig]) -> tuple[Fa
 
 
 def _settings(r: _Reader, raw: dict, section: str, cls: type) -> Any:
-    """An optional section of positive numbers, one key per field of `cls` (with its default)."""
+    """An optional section of positive numbers and switches, one key per field of `cls` (with its default)."""
     table = r.table(raw, section, "", required=False)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     r.no_extra(table, set(fields), section)
     values = {}
     for name, f in fields.items():
+        if f.type in (bool, "bool"):
+            values[name] = r.get(table, name, section, bool, f.default)
+            continue
         kind = float if f.type in (float, "float") else int
         values[name] = r.get(table, name, section, kind, f.default, positive=True)
     return cls(**values)

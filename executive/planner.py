@@ -9,7 +9,11 @@ each configurable in `[planner]`, all time from the injected clock:
 - a primitive that failed 2 or 3 times in the last `failure_window_s` (3 minutes) gets
   gamma 0.5, more than 3 times 0.25 (factors multiply with the suction-first one);
 - after a failed attempt, proposals of the same primitive within `suppression_radius`
-  (2 cm) of it score 0;
+  (2 cm) of it score 0; after a suction attempt that leaked (the cup was on a surface
+  and the vacuum rose, but not to a seal: a porous or perforated surface), suction
+  proposals within `leak_suppression_radius` (6 cm: about an object) score 0. This
+  last rule is pickfirst's, not the paper's: one object's material does not change
+  from one spot to the next;
 - speed picking: the tree gets up to `alternatives` proposals at least
   `alternative_spacing` (3 cm) apart, to try in quick succession.
 
@@ -26,6 +30,8 @@ from executive.clock import Clock
 from executive.config import PlannerConfig
 
 GRASP_PRIMITIVES = ("grasp-down", "flush-grasp")
+SUCTION_PRIMITIVES = ("suction-down", "suction-side")
+LEAK = "leak"  # the reason of a suction attempt with contact and partial vacuum, but no seal
 
 
 @dataclass(frozen=True)
@@ -65,10 +71,15 @@ class Planner:
     def suppressed(self, proposal: Any) -> bool:
         """True if a failed attempt of the same primitive lies within the suppression radius."""
         pos = np.asarray(proposal.position, dtype=float)
+        suction = proposal.primitive in SUCTION_PRIMITIVES
         for a in self.history + self.rejected:
-            if not a.success and a.primitive == proposal.primitive:
-                if float(np.linalg.norm(pos - np.asarray(a.position))) < self.config.suppression_radius:
-                    return True
+            if a.success:
+                continue
+            d = float(np.linalg.norm(pos - np.asarray(a.position)))
+            if a.primitive == proposal.primitive and d < self.config.suppression_radius:
+                return True
+            if suction and a.reason == LEAK and d < self.config.leak_suppression_radius:
+                return True
         return False
 
     def start_task(self) -> None:
@@ -149,12 +160,16 @@ class Planner:
         return min(storage, key=lambda name: (self._placements.get(name, 0), list(storage).index(name)))
 
     def place_spot(self, center: Sequence[float], size: Sequence[float], index: int | None = None) -> np.ndarray:
-        """A drop point in a bin: cycle over a 3 x 2 grid so objects don't pile up."""
+        """A drop point in a bin: cycle over a 3 x 2 grid so objects don't pile up.
+
+        The grid spans the middle half of the bin (its outer spots a quarter of the bin
+        from the walls): a large object hanging off the jaws then clears the walls.
+        """
         n = index if index is not None else 0
         cols, rows = 3, 2
         i, j = n % cols, (n // cols) % rows
-        x = center[0] + (i - (cols - 1) / 2) * size[0] / cols
-        y = center[1] + (j - (rows - 1) / 2) * size[1] / rows
+        x = center[0] + (i - (cols - 1) / 2) * size[0] / (2 * (cols - 1))
+        y = center[1] + (j - (rows - 1) / 2) * size[1] / (2 * (rows - 1))
         return np.array([x, y, center[2]])
 
     def placed(self, bin_name: str) -> int:

@@ -69,6 +69,7 @@ class RunStats:
     faults: int = 0
     recoveries: int = 0
     recoveries_failed: int = 0
+    rejected: Counter = field(default_factory=Counter)  # proposals given up before trying, by reason
     last: dict[str, Any] = field(default_factory=dict)
 
     def on_event(self, kind: str, data: dict[str, Any]) -> None:
@@ -82,6 +83,9 @@ class RunStats:
                 self.recognition_correct += 1
         elif kind == "place":
             self.placed += 1
+        elif kind == "rejected":
+            self.rejected["unsafe" if str(data.get("reason", "")).startswith("unsafe") else
+                          str(data.get("reason"))] += 1
         elif kind == "fault":
             self.faults += 1
         elif kind == "recovery":
@@ -259,6 +263,7 @@ def _summarise(cell: Cell, stats: RunStats, wall_start: float, initial: list[str
         "attempts": dict(stats.attempts),
         "successes": dict(stats.successes),
         "attempts_total": sum(stats.attempts.values()),
+        "rejected": dict(stats.rejected),
         "successes_total": sum(stats.successes.values()),
         "placed": stats.placed,
         "recognitions": stats.recognitions,

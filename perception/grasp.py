@@ -391,3 +391,47 @@ def grasp_proposals(
             rotation_index=int(r[i]),
         ))
     return out
+
+
+def flush_sweep_clear(
+    heightmap: Heightmap,
+    proposals: list[GraspProposal],
+    max_opening: float,
+    *,
+    wall_margin: float = 0.0,
+    finger_width: float = FINGER_WIDTH,
+    clear_height: float = MIN_HILL,
+) -> list[GraspProposal]:
+    """Drop flush grasps whose far finger would sweep another object into the grasp.
+
+    A flush grasp starts with the jaws fully open (`max_opening`: the wall-side finger
+    is then the gripper's outermost part, so it can slide along the wall); closing, the
+    far finger travels from the full opening to the object and pushes whatever stands in
+    between along, into the grasp, which then holds two objects by their edges and
+    drops them. Kept: flush grasps whose swept band (from the proposed opening to the
+    full one, `finger_width` along the wall) stays under `clear_height` above the bin
+    floor; every other proposal passes unchanged, in order.
+    """
+    hm = _check_heightmap(heightmap)
+    if not (np.isfinite(max_opening) and max_opening > 0):
+        raise PerceptionInputError(f"max_opening: expected a positive width in metres, got {max_opening}")
+    res = float(hm.resolution)
+    R_, C_ = hm.height.shape
+    offset = int(round(wall_margin / res))
+    half_len = _cells(finger_width, res, "finger_width") // 2
+    full = int(round(max_opening / res))
+    out = []
+    for prop in proposals:
+        if prop.primitive != FLUSH_GRASP:
+            out.append(prop)
+            continue
+        col, row = prop.pixel
+        gaps = {"y_min": row, "y_max": R_ - 1 - row, "x_min": col, "x_max": C_ - 1 - col}
+        wall = min(gaps, key=gaps.get)
+        view = _wall_view(hm.height, wall)  # the wall is row 0 of this view
+        along = col if wall.startswith("y") else row  # the proposal's place along the wall, in the view
+        near = offset + int(round(prop.width / res))
+        band = view[near: offset + full, max(0, along - half_len): along + half_len + 1]
+        if band.size == 0 or float(np.nanmax(band)) < clear_height:
+            out.append(prop)
+    return out

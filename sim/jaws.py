@@ -69,6 +69,7 @@ class JawGripper:
                                              childFrameOrientation=down, physicsClientId=client)
         self.position = np.asarray(start, dtype=float)
         self.orientation = np.asarray(down, dtype=float)
+        self.closing = False  # the fingers are commanded shut (they hold whatever stopped them)
         self._command_fingers(max_width)
         self.steps = 0
         self._settle(240)
@@ -86,17 +87,27 @@ class JawGripper:
         return float(sum(offsets) - FINGER_SIZE[1])
 
     def open(self, width: float | None = None, steps: int = 240) -> JawReading:
+        self.closing = False
         self._command_fingers(self.max_width if width is None else width)
         self._settle(steps)
         return self.reading()
 
     def close(self, steps: int = 240) -> JawReading:
         """Close with the finger force until the fingers stop; detected when they stop on something."""
+        self.closing = True
         self._command_fingers(0.0)
         self._settle(steps)
         return self.reading()
 
-    def reading(self) -> JawReading:
+    def reading(self, max_steps: int = 240) -> JawReading:
+        """The finger gap once the fingers have stopped, as a real gripper reports object
+        detection only when its fingers stop short of closed (an object that slipped out a
+        moment ago leaves them still moving, not holding)."""
+        for _ in range(max_steps):
+            speeds = [abs(p.getJointState(self.body, j, physicsClientId=self.client)[1]) for j in (0, 1)]
+            if max(speeds) < 1e-3:
+                break
+            self._settle(1)
         w = self.width()
         return JawReading(w, w > self.closed_below)
 

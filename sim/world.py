@@ -186,9 +186,22 @@ class SimWorld:
         return hit, self.jaws.position.copy(), self.jaws.orientation.copy(), travelled
 
     def jaws_held(self) -> list[int]:
-        """Objects of the scene between the closed fingers."""
+        """Objects the jaws hold: closed on something, the objects touching a finger, and
+        those touching them (two objects squeezed together are both held)."""
+        if not self.jaws.closing or self.jaws.width() <= self.jaws.closed_below:
+            return []
         bodies = {o.body for o in self.objects.values()}
-        return [b for b in self.jaws.between_fingers() if b in bodies]
+        touching = set()
+        for link in (0, 1):
+            for c in p.getContactPoints(bodyA=self.jaws.body, linkIndexA=link, physicsClientId=self.client):
+                if c[2] in bodies:
+                    touching.add(c[2])
+        held = set(touching)
+        for body in touching:
+            for c in p.getContactPoints(bodyA=body, physicsClientId=self.client):
+                if c[2] in bodies:
+                    held.add(c[2])
+        return sorted(held)
 
     def held_bodies(self) -> list[int]:
         held = [self.effector.held] if self.effector.held is not None else []

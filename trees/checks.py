@@ -43,11 +43,15 @@ class StillHolding(TaskBehaviour):
 
 
 class SinglePick(TaskBehaviour):
+    """A double pick: the recognizer says so (too heavy for what it looks like), or the
+    weight is more than any item the source can hold weighs: put it all back."""
+
     READS = ("recognition",)
+    HEAVIER_THAN_ANY_KG = 0.02  # this much over the heaviest candidate: more than one object
 
     def step(self) -> Status:
         result = self.read("recognition")
-        if result is None or not result.double_pick:
+        if result is None or not (result.double_pick or self._heavier_than_any(result)):
             return Status.SUCCESS
         cell, motion = self.task.cell, self.task.motion
         source = cell.locations[self.source()]
@@ -57,6 +61,14 @@ class SinglePick(TaskBehaviour):
         let_go(cell)
         self.task.emit("put_back", location=source.name, reason="double pick",
                        measured_kg=result.measured_mass, name=result.name)
-        self.feedback_message = (f"double pick ({result.measured_mass * 1000:.0f} g for {result.name}): "
+        self.feedback_message = (f"double pick ({result.measured_mass * 1000:.0f} g for {result.name or 'unknown'}): "
                                  f"put back in {source.name}")
         return Status.FAILURE
+
+    def _heavier_than_any(self, result) -> bool:
+        if result.name is not None or result.measured_mass is None:
+            return False
+        goal = self.task.goal
+        listed = goal.candidates(self.source()) if goal is not None else None
+        masses = [m for n, m in self.task.masses.items() if listed is None or n in listed]
+        return bool(masses) and result.measured_mass > max(masses) + self.HEAVIER_THAN_ANY_KG

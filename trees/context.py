@@ -30,6 +30,8 @@ class PlannerLike(Protocol):
 
     def reject(self, proposal: Any, reason: str) -> Any: ...
 
+    def suppressed(self, proposal: Any) -> bool: ...
+
     def choose_bin(self, storage: Sequence[str]) -> str: ...
 
     def place_spot(self, center: Sequence[float], size: Sequence[float], index: int | None = None) -> np.ndarray: ...
@@ -69,6 +71,7 @@ class PerceptionSettings:
     max_proposals: int = 100
     proposal_spacing_px: int = 12
     lip_margin_px: int = 6
+    seal_check: bool = True  # re-score suction proposals by perception.suction_quality
     max_grasp_proposals: int = 30
     grasp_spacing_cells: int = 10  # grasp centres at least this far apart on the heightmap
     target_weight: float = 0.7  # pick task: share of a proposal's score that depends on looking like a target
@@ -82,6 +85,8 @@ class MotionSettings:
     approach_overshoot: float = 0.03  # guarded move goes this far past the surface
     approach_speed: float = 0.15  # m/s for guarded approaches
     place_speed: float = 0.3
+    descend_speed: float = 0.5  # guarded descent from travel height to the pre-approach pose
+    leak_kpa: float = 5.0  # a failed seal with at least this vacuum is a leak (a porous surface)
     side_tilt_deg: float = 20.0  # suction side: the approach is this far below horizontal
     grasp_depth: float = 0.03  # grasp down: finger tips this far below the object's top
     grasp_margin: float = 0.02  # jaws open this much wider than the proposed opening

@@ -9,9 +9,10 @@ from py_trees.common import Status
 
 from hal.types import RGBDFrame
 from perception.geometry import backproject, transform_points
-from perception.grasp import grasp_affordance, grasp_proposals
+from perception.grasp import flush_sweep_clear, grasp_affordance, grasp_proposals
 from perception.heightmap import fuse_heightmap
 from perception.suction import suction_affordance, suction_proposals
+from perception.suction_quality import seal_quality
 from perception.target_prior import target_histogram, target_likelihood
 from perception.types import Bounds, CameraView, GraspProposal
 from trees.base import TaskBehaviour
@@ -114,15 +115,20 @@ class ProposeSuction(TaskBehaviour):
             return Status.FAILURE
         proposals = []
         for i, view in enumerate(views):
-            mask = object_mask(view, inner)
+            objects = object_mask(view, inner)
+            mask = objects
             if settings.lip_margin_px > 0:  # keep the cup's lip on the object: no spot at its very edge
                 k = 2 * settings.lip_margin_px + 1
-                mask = cv2.erode(mask.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
+                mask = cv2.erode(objects.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
             smap = suction_affordance(view, foreground=mask)
-            proposals.extend(suction_proposals(smap, max_proposals=settings.max_proposals,
-                                               min_distance_px=settings.proposal_spacing_px, bounds=inner,
-                                               peaks_only=False,
-                                               view_index=i))
+            found = suction_proposals(smap, max_proposals=settings.max_proposals,
+                                      min_distance_px=settings.proposal_spacing_px, bounds=inner,
+                                      peaks_only=False, view_index=i)
+            if settings.seal_check and found:
+                # would the cup really seal there? lip ring, approach corridor, torque, from the depth
+                others = [v for j, v in enumerate(views) if j != i]
+                found = seal_quality(view, found, objects, context_views=others, keep_rejected=True)
+            proposals.extend(found)
         proposals.sort(key=lambda p: -p.score)
         self.bb.source_empty = False
         self.bb.proposals = proposals
@@ -149,6 +155,8 @@ class ProposeGrasps(TaskBehaviour):
         gmap = grasp_affordance(self.bb.heightmap, wall_margin=WALL_MARGIN)
         grasps = grasp_proposals(gmap, max_proposals=settings.max_grasp_proposals,
                                  min_distance_px=settings.grasp_spacing_cells)
+        # a flush grasp closes from the full opening: not where that sweeps a neighbour in
+        grasps = flush_sweep_clear(self.bb.heightmap, grasps, self.task.motion.max_opening, wall_margin=WALL_MARGIN)
         proposals = sorted(list(self.bb.proposals) + grasps, key=lambda p: -p.score)
         self.bb.proposals = proposals
         self.feedback_message = f"{len(grasps)} grasp proposals"

@@ -60,8 +60,9 @@ class PickWithPrimitives(TaskBehaviour):
     A failed alternative goes back to the planner (it suppresses that spot) and the next
     is tried at once, as the paper's speed picking does with immediate feedback from the
     vacuum or the finger gap. An alternative whose approach the safety envelope would
-    refuse is rejected without moving: the planner suppresses it, but it is no attempt
-    of its primitive.
+    refuse is rejected without moving, and one whose guarded descent to the
+    pre-approach pose meets something is abandoned there: the planner suppresses both,
+    but neither is an attempt of its primitive (the trace has them as `rejected`).
     """
 
     READS = ("decision",)
@@ -72,12 +73,20 @@ class PickWithPrimitives(TaskBehaviour):
         place = Place.of(cell, self.source())
         reasons = []
         for proposal in self.bb.decision.alternatives:
+            if reasons and self.task.planner.suppressed(proposal):
+                continue  # what just failed rules this one out too (a leak nearby)
             primitive = PRIMITIVES[proposal.primitive]
             refused = self._refused(primitive, proposal, place)
             if refused:
                 reasons.append(refused)
                 continue
             outcome = primitive.execute(cell, proposal, motion, place)
+            if outcome.aborted:  # it never got to try: suppressed like an unsafe approach, no attempt
+                self.task.planner.reject(proposal, outcome.reason)
+                self.task.emit("rejected", primitive=proposal.primitive, reason=outcome.reason,
+                               position=[round(float(v), 4) for v in proposal.position])
+                reasons.append(f"{proposal.primitive} {outcome.reason}")
+                continue
             pick = None
             if outcome.success:
                 pick = Pick(proposal, outcome.axis, outcome.contact, primitive.tool)  # type: ignore[arg-type]

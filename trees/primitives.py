@@ -44,6 +44,7 @@ class Outcome:
     contact: Pose | None  # tool pose when it met the object
     axis: tuple[float, float, float]  # approach direction (the way back out is against it)
     reading: float  # vacuum kPa (suction) or finger gap in metres (jaws)
+    aborted: bool = False  # stopped before trying: something was in the way down to the spot
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,23 @@ class Place:
         cx, cy, cz = loc.center
         sx, sy = loc.size
         return Place(float(cz), (cx - sx / 2, cx + sx / 2), (cy - sy / 2, cy + sy / 2))
+
+
+def descend_to(cell: Cell, pre: Pose, motion: MotionSettings) -> bool:
+    """Down from travel height to the pre-approach pose, guarded: True if the way was clear.
+
+    Something in the way (a taller neighbour, the arm's own tool over a wall) stops the
+    tool instead of being pushed or knocked out of the bin; the tool goes back up.
+    """
+    result = cell.arm.guarded_move(pre, motion.descend_speed)
+    if result.hit:
+        cell.arm.move_to(above(result.pose.xyz, motion.safe_z, DOWN))
+        return False
+    return True
+
+
+BLOCKED = "approach blocked"
+LEAK = "leak"  # the planner's name for it (executive.planner.LEAK)
 
 
 def overshoot_above_floor(target: np.ndarray, axis: np.ndarray, overshoot: float, floor_z: float,
@@ -115,8 +133,9 @@ class SuctionPrimitive:
         arm.move_to(above(arm.pose().xyz, motion.safe_z))
         use_tool(cell, self.tool)
         arm.move_to(above(pre.xyz, motion.safe_z, axis))
-        arm.move_to(pre)
         axis_t = tuple(float(v) for v in axis)
+        if not descend_to(cell, pre, motion):
+            return Outcome(False, BLOCKED, None, axis_t, 0.0, aborted=True)  # type: ignore[arg-type]
         result = arm.guarded_move(goal, motion.approach_speed)
         if not result.hit:
             arm.move_to(pre)
@@ -126,7 +145,9 @@ class SuctionPrimitive:
             return Outcome(True, "sealed", result.pose, axis_t, reading.vacuum_kpa)  # type: ignore[arg-type]
         stop_holding(cell)
         arm.move_to(pre)
-        return Outcome(False, "no seal", None, axis_t, reading.vacuum_kpa)  # type: ignore[arg-type]
+        # some vacuum but no seal: air leaks through the surface itself (porous, perforated)
+        reason = LEAK if reading.vacuum_kpa >= motion.leak_kpa else "no seal"
+        return Outcome(False, reason, None, axis_t, reading.vacuum_kpa)  # type: ignore[arg-type]
 
 
 # -- parallel jaws ------------------------------------------------------------------------
@@ -172,10 +193,11 @@ class GraspPrimitive:
         use_tool(cell, self.tool)
         gripper.open(opening)  # type: ignore[union-attr]
         arm.move_to(travel)
-        arm.move_to(pre)
+        axis = tuple(float(v) for v in DOWN)
+        if not descend_to(cell, pre, motion):
+            return Outcome(False, BLOCKED, None, axis, opening, aborted=True)  # type: ignore[arg-type]
         result = arm.guarded_move(goal, motion.approach_speed)
         reading = gripper.close_jaws()  # type: ignore[union-attr]
-        axis = tuple(float(v) for v in DOWN)
         if reading.object_detected:
             return Outcome(True, "grasped", result.pose, axis, reading.width)  # type: ignore[arg-type]
         stop_holding(cell)

@@ -47,6 +47,20 @@ def test_failed_spot_is_suppressed_for_that_primitive_only():
     assert pl.history[0].time == 0.0 and not pl.history[0].success
 
 
+def test_a_leak_suppresses_suction_over_about_an_object_but_not_grasps():
+    pl = Planner(PlannerConfig(suppression_radius=0.02, leak_suppression_radius=0.06), ManualClock())
+    pl.record(Prop((0.0, 0.0, 0.0), 0.9), False, "leak")  # contact, partial vacuum: a porous surface
+    same_object = Prop((0.045, 0.0, 0.0), 0.95)
+    side = Prop((0.0, 0.04, 0.0), 0.9, "suction-side")
+    grasp = Prop((0.03, 0.0, 0.0), 0.9, "grasp-down")
+    elsewhere = Prop((0.2, 0.0, 0.0), 0.5)
+    d = pl.decide([same_object, side, grasp, elsewhere])
+    assert d.suppressed == 2 and set(map(id, d.alternatives)) == {id(grasp), id(elsewhere)}
+    pl2 = Planner(PlannerConfig(suppression_radius=0.02, leak_suppression_radius=0.06), ManualClock())
+    pl2.record(Prop((0.0, 0.0, 0.0), 0.9), False, "no seal")  # an edge or a slope: only the 2 cm rule
+    assert pl2.decide([same_object]).alternatives == [same_object]
+
+
 def test_a_success_suppresses_nothing():
     pl = planner()
     pl.record(Prop((0.0, 0.0, 0.0), 0.9), True)
@@ -67,7 +81,7 @@ def test_bins_fill_evenly_and_spots_cycle():
     assert chosen == ["a", "b", "a", "b"]
     spots = {tuple(np.round(pl.place_spot((0, 0, 0), (0.6, 0.4), i), 3)) for i in range(6)}
     assert len(spots) == 6
-    assert all(abs(x) < 0.3 and abs(y) < 0.2 for x, y, _ in spots)
+    assert all(abs(x) <= 0.15 and abs(y) <= 0.1 for x, y, _ in spots)  # the middle half: clear of the walls
     with pytest.raises(ValueError):
         pl.choose_bin([])
 

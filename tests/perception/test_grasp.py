@@ -215,3 +215,21 @@ def test_grasp_rejects_bad_input(narrow_box, narrow_map):
         grasp_proposals(narrow_map, min_distance_px=-1)
     with pytest.raises(PerceptionInputError, match="max_proposals"):
         grasp_proposals(narrow_map, max_proposals=-1)
+
+
+def test_flush_grasps_that_would_sweep_a_neighbour_in_are_dropped():
+    from perception.grasp import flush_sweep_clear
+    from perception.types import GraspProposal
+
+    height = np.zeros((100, 150), np.float32)
+    height[0:10, 60:90] = 0.04  # a block against the y_min wall
+    flush = GraspProposal(np.array([0.15, 0.01, 0.04]), math.pi / 2, 0.03, FLUSH_GRASP, 0.8, (75, 7))
+    down = GraspProposal(np.array([0.05, 0.1, 0.04]), 0.0, 0.05, GRASP_DOWN, 0.7, (25, 50))
+    res = RES
+    assert flush_sweep_clear(heightmap(height), [flush, down], 0.11) == [flush, down]  # nothing in the sweep
+    near = int(round(0.03 / res))
+    height[near + 5: near + 10, 70:80] = 0.05  # a neighbour inside the 11 cm sweep
+    assert flush_sweep_clear(heightmap(height), [flush, down], 0.11) == [down]
+    assert flush_sweep_clear(heightmap(height), [flush], 0.03 + 4 * res) == [flush]  # a sweep that stops short of it
+    with pytest.raises(PerceptionInputError, match="max_opening"):
+        flush_sweep_clear(heightmap(height), [flush], 0.0)

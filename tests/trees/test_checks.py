@@ -74,3 +74,14 @@ def test_a_single_pick_goes_on(cell_with_scale):
     task, events = cell_with_scale(800.0)
     write(recognition=RecognitionResult("cup", 0.99, measured_mass=0.2))
     assert tick(SinglePick(), task) is Status.SUCCESS and events == []
+
+
+def test_an_unknown_heavier_than_any_item_is_a_double_pick(cell_with_scale):
+    task, events = cell_with_scale(500.0)
+    task.masses = {"cup": 0.2, "mug": 0.35}
+    task.cell.suction.on()
+    write(recognition=RecognitionResult(None, 0.0, [("cup", 0.8), ("mug", 0.2)], measured_mass=0.55))
+    assert tick(SinglePick(), task) is Status.FAILURE
+    assert events[-1][0] == "put_back" and events[-1][1]["name"] is None
+    write(recognition=RecognitionResult(None, 0.0, [("cup", 0.8)], measured_mass=0.36))  # light enough to be one
+    assert tick(SinglePick(), task) is Status.SUCCESS

@@ -82,7 +82,8 @@ def test_guarded_approach_never_aims_into_the_bin_floor(scripted):
     run(SelectProposal(), task, proposals=[low])
     assert run(SuctionPick(), task) is Status.SUCCESS
     guarded = [pos for kind, pos in task.cell.arm.log if kind == "guarded_move"]
-    assert guarded and guarded[0][2] == pytest.approx(0.002)
+    descent, approach = guarded  # down to the pre-approach pose 8 cm above, then the approach
+    assert descent[2] == pytest.approx(0.085) and approach[2] == pytest.approx(0.002)
     assert overshoot_above_floor(np.array([0, 0, 0.1]), np.array([0, 0, -1.0]), 0.03, 0.0) == 0.03
     assert overshoot_above_floor(np.array([0, 0, 0.1]), np.array([1.0, 0, 0]), 0.03, 0.0) == 0.03
 
