@@ -401,8 +401,10 @@ def flush_sweep_clear(
     wall_margin: float = 0.0,
     finger_width: float = FINGER_WIDTH,
     clear_height: float = MIN_HILL,
+    slot: float = 0.0,
 ) -> list[GraspProposal]:
-    """Drop flush grasps whose far finger would sweep another object into the grasp.
+    """Drop flush grasps whose far finger would sweep another object into the grasp, or
+    whose wall-side finger has no slot to slide into.
 
     A flush grasp starts with the jaws fully open (`max_opening`: the wall-side finger
     is then the gripper's outermost part, so it can slide along the wall); closing, the
@@ -410,7 +412,9 @@ def flush_sweep_clear(
     between along, into the grasp, which then holds two objects by their edges and
     drops them. Kept: flush grasps whose swept band (from the proposed opening to the
     full one, `finger_width` along the wall) stays under `clear_height` above the bin
-    floor; every other proposal passes unchanged, in order.
+    floor; every other proposal passes unchanged, in order. With `slot` > 0, the cells
+    from the wall (moved in by `wall_margin`) to `slot` further must be under
+    `clear_height` too: an object touching the wall leaves the finger no way down.
     """
     hm = _check_heightmap(heightmap)
     if not (np.isfinite(max_opening) and max_opening > 0):
@@ -430,8 +434,10 @@ def flush_sweep_clear(
         wall = min(gaps, key=gaps.get)
         view = _wall_view(hm.height, wall)  # the wall is row 0 of this view
         along = col if wall.startswith("y") else row  # the proposal's place along the wall, in the view
+        cols = slice(max(0, along - half_len), along + half_len + 1)
         near = offset + int(round(prop.width / res))
-        band = view[near: offset + full, max(0, along - half_len): along + half_len + 1]
-        if band.size == 0 or float(np.nanmax(band)) < clear_height:
+        band = view[near: offset + full, cols]
+        gap = view[offset: offset + int(round(slot / res)), cols]
+        if all(a.size == 0 or float(np.nanmax(a)) < clear_height for a in (band, gap)):
             out.append(prop)
     return out

@@ -21,6 +21,7 @@ from trees.tools import can_grasp
 
 FLOOR_MARGIN = 0.006  # metres above the bin floor that count as an object
 WALL_MARGIN = 0.01  # metres inside the walls
+FLUSH_SLOT = 0.003  # a flush grasp's finger (1.2 cm + clearance) needs the first cells past the wall margin free
 
 
 def frame_to_view(frame: RGBDFrame) -> CameraView:
@@ -156,7 +157,9 @@ class ProposeGrasps(TaskBehaviour):
         grasps = grasp_proposals(gmap, max_proposals=settings.max_grasp_proposals,
                                  min_distance_px=settings.grasp_spacing_cells)
         # a flush grasp closes from the full opening: not where that sweeps a neighbour in
-        grasps = flush_sweep_clear(self.bb.heightmap, grasps, self.task.motion.max_opening, wall_margin=WALL_MARGIN)
+        motion = self.task.motion
+        grasps = flush_sweep_clear(self.bb.heightmap, grasps, motion.max_opening, wall_margin=WALL_MARGIN,
+                                   slot=FLUSH_SLOT)
         proposals = sorted(list(self.bb.proposals) + grasps, key=lambda p: -p.score)
         self.bb.proposals = proposals
         self.feedback_message = f"{len(grasps)} grasp proposals"

@@ -233,3 +233,7 @@ def test_flush_grasps_that_would_sweep_a_neighbour_in_are_dropped():
     assert flush_sweep_clear(heightmap(height), [flush], 0.03 + 4 * res) == [flush]  # a sweep that stops short of it
     with pytest.raises(PerceptionInputError, match="max_opening"):
         flush_sweep_clear(heightmap(height), [flush], 0.0)
+    height[near + 5: near + 10, 70:80] = 0.0
+    assert flush_sweep_clear(heightmap(height), [flush], 0.11, slot=0.006) == []  # the block touches the wall
+    height[0:3, 60:90] = 0.0  # a 6 mm gap between block and wall: room for the finger
+    assert flush_sweep_clear(heightmap(height), [flush], 0.11, slot=0.006) == [flush]
