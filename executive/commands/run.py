@@ -5,37 +5,26 @@ import argparse
 import json
 from pathlib import Path
 
+from executive.commands.arg_types import non_negative_int, positive_float
 from executive.config import DEFAULT_DEPLOYMENT, load_deployment
 
 
-def _non_negative_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text}")
-    return value
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     run = subparsers.add_parser("run", help="run the stow or pick task on a deployment")
     run.add_argument("--deployment", type=Path, default=DEFAULT_DEPLOYMENT,
                      help="deployment TOML file (default: deployments/sim.toml)")
-    run.add_argument("--seed", type=_non_negative_int, help="scene seed (sim backends), overrides [sim].seed")
-    run.add_argument("--objects", type=_non_negative_int,
+    run.add_argument("--seed", type=non_negative_int, help="scene seed (sim backends), overrides [sim].seed")
+    run.add_argument("--objects", type=non_negative_int,
                      help="objects in the source (sim backends), overrides [sim].objects")
-    run.add_argument("--budget", type=_positive_float, help="time budget in seconds of the run clock")
+    run.add_argument("--budget", type=positive_float, help="time budget in seconds of the run clock")
     run.add_argument("--task", choices=("stow", "pick"), default="stow",
                      help="stow: everything from the source into storage; pick: the ordered items into boxes")
     run.add_argument("--task-file", type=Path, metavar="PATH",
                      help="pick: ARC task files, a directory with item_location_file.json and order_file.json "
                           "(or one combined JSON file); in sim, default: an order drawn from the bins")
-    run.add_argument("--order-items", type=_non_negative_int, default=5,
+    run.add_argument("--order-items", type=non_negative_int, default=5,
                      help="pick in sim without --task-file: items in the drawn order (default 5)")
     run.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run directories go (default: runs)")
     run.add_argument("--quiet", action="store_true", help="no progress lines, only the summary")

@@ -20,6 +20,7 @@ import sys
 import time
 from pathlib import Path
 
+from executive.commands.arg_types import fraction, non_negative_float, non_negative_int, positive_int
 from perception.dataset import write_heightmap
 
 EXIT_USAGE = 2
@@ -31,32 +32,8 @@ def _datagen():
     return sim.datagen
 
 
-def _non_negative_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text}")
-    return value
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
-    return value
-
-
-def _fraction(text: str) -> float:
-    value = float(text)
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a fraction in [0, 1], got {text}")
-    return value
-
-
-def _non_negative_float(text: str) -> float:
-    value = float(text)
-    if not value >= 0.0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative number, got {text}")
-    return value
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -64,20 +41,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = sim.add_subparsers(dest="sim_command", required=True)
     dg = sub.add_parser("datagen", help="make a labelled suction / grasp data set (docs/datagen.md)")
     dg.add_argument("--out", type=Path, required=True, help="data-set folder (one sub-folder per split)")
-    dg.add_argument("--scenes", type=_non_negative_int, default=10, help="scenes per split (default 10)")
-    dg.add_argument("--seed", type=_non_negative_int, default=0, help="base seed (default 0)")
-    dg.add_argument("--workers", type=_positive_int, default=1, help="worker processes (default 1)")
+    dg.add_argument("--scenes", type=non_negative_int, default=10, help="scenes per split (default 10)")
+    dg.add_argument("--seed", type=non_negative_int, default=0, help="base seed (default 0)")
+    dg.add_argument("--workers", type=positive_int, default=1, help="worker processes (default 1)")
     dg.add_argument("--split", choices=("train", "test", "both"), default="both",
                     help="train (known objects), test (novel objects) or both (default)")
-    dg.add_argument("--objects", type=_non_negative_int, default=10, help="objects per scene (default 10)")
-    dg.add_argument("--suction-trials", type=_non_negative_int, default=100,
+    dg.add_argument("--objects", type=non_negative_int, default=10, help="objects per scene (default 10)")
+    dg.add_argument("--suction-trials", type=non_negative_int, default=100,
                     help="suction attempts per view (default 100)")
-    dg.add_argument("--grasp-trials", type=_non_negative_int, default=40,
+    dg.add_argument("--grasp-trials", type=non_negative_int, default=40,
                     help="parallel-jaw attempts per scene (default 40)")
-    dg.add_argument("--label-radius", type=_non_negative_int, default=2,
+    dg.add_argument("--label-radius", type=non_negative_int, default=2,
                     help="pixels around a suction attempt that take its verdict (default 2; 0 = its pixel only)")
-    dg.add_argument("--porous-fraction", type=_fraction, default=0.1, help="porous objects (default 0.1)")
-    dg.add_argument("--depth-noise", type=_non_negative_float, default=0.0,
+    dg.add_argument("--porous-fraction", type=fraction, default=0.1, help="porous objects (default 0.1)")
+    dg.add_argument("--depth-noise", type=non_negative_float, default=0.0,
                     help="std dev of rendered depth, metres (default 0)")
     dg.add_argument("--overwrite", action="store_true", help="replace the split folders if they hold files")
     dg.add_argument("--quiet", action="store_true", help="no progress lines, only the total")
