@@ -36,11 +36,14 @@ Exact rules (see docs/perception.md):
 Implementation (vectorised, no Python loop over pixels): per camera and grid, cached
 tables give each pixel's column, row and height as d * F[i] + c and the interval of
 depths lo[i] < d < hi[i] for which its point lands in the grid, so selecting the
-in-grid pixels is two comparisons; per-cell maxima use np.maximum.at on an integer key
-(height in micrometres << pixel bits | pixel) that also picks the colour; image-sized
-temporaries live in per-thread scratch buffers; the floor fit is cached per
-(camera, background). `perception.reference.fuse_heightmap_reference` is the plain
-version the tests and benchmarks compare against.
+in-grid pixels is two comparisons; each image goes through in a few bands of rows, so
+that a band's temporaries stay in the core's cache (the work is memory-bound);
+per-cell maxima use np.maximum.at on an integer key (height in micrometres << pixel
+bits | pixel) that also picks the colour, gathered at the end from a 4-byte-per-pixel
+copy of the views' colours made band by band; temporaries live in per-thread scratch
+buffers; the floor fit is cached per (camera, background).
+`perception.reference.fuse_heightmap_reference` is the plain version the tests and
+benchmarks compare against.
 """
 from __future__ import annotations
 
@@ -119,6 +122,13 @@ def foreground_mask(
 #: Colour ranking key: height quantised to 1 um in the high bits, pixel in the low.
 _KEY_SCALE = 1e6
 _KEY_OFFSET = 1 << 31  # heights within +-2 km of the floor rank correctly
+
+#: Image rows per band: two bands for 480 rows. A band's temporaries (its pixel rules
+#: and the arithmetic of its ~60-90k in-grid points) are reused from cache by the
+#: band's ~40 numpy calls, where whole-image temporaries went through main memory once
+#: per call; much smaller bands lose more to per-call overhead than they gain (on the
+#: 2-core VM 120 and 480 rows were both slower than 160-240).
+_BAND_ROWS = 240
 
 
 def _grid_shape(bounds: Bounds, resolution: float) -> tuple[int, int]:
@@ -204,39 +214,51 @@ def _grid_tables(view: CameraView, bounds: Bounds, resolution: float, shape: tup
     return tables
 
 
-def _cells_at(t: _GridTables, sel: np.ndarray, d_sel: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Flat int32 cell index of the in-grid pixels `sel` (depths `d_sel`).
+def _cells_at(t: _GridTables, band: slice, sel: np.ndarray, d_sel: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Flat int64 cell index of the pixels `sel` (indices into the pixel range `band`,
+    all in the grid) at depths `d_sel`.
 
-    floor of the fractional indices (truncation: they are > -1 even after float32
-    rounding, as the depth window keeps them >= 0 in exact arithmetic), clamped at the
-    top (in float: min with a float scalar is several times faster than with an int
-    one) so that a point within rounding of the far edge lands in the edge cell.
+    floor of the fractional indices: truncation, as they are > -1 even after float32
+    rounding (the depth window keeps them >= 0 in exact arithmetic). A point within
+    rounding of the far edge can truncate to n; it belongs to the edge cell n - 1, so
+    the indices are clamped, but only when their maximum says one needs it (a max
+    reduction is ~4x cheaper than an elementwise min, and min(trunc(f), n - 1) is
+    trunc(min(f, n - 0.5))). Row and column are combined in int32 (casts and
+    arithmetic 2-3x faster than in int64), then widened to the int64 that
+    np.maximum.at indexes with.
     """
     rows, cols = shape
     k = sel.size
-    f = _take(t.Fr, sel, "g")
+    if k == 0:
+        return np.empty(0, np.int64)
+    f = _take(t.Fr[band], sel, "g")
     f *= d_sel
     f += t.cr
-    cell = _scratch.get("cell", k, np.int32)
-    np.minimum(f, np.float32(rows - 0.5), out=f)
-    np.copyto(cell, f, casting="unsafe")  # truncation: >= 0, as f > -1 up to rounding
-    cell *= cols
-    f = _take(t.Fc, sel, "g")
+    cell32 = _scratch.get("cell32", k, np.int32)
+    np.copyto(cell32, f, casting="unsafe")  # truncation
+    if cell32.max() >= rows:
+        np.minimum(cell32, rows - 1, out=cell32)
+    cell32 *= cols
+    f = _take(t.Fc[band], sel, "g")
     f *= d_sel
     f += t.cc
     ci = _scratch.get("ci", k, np.int32)
-    np.minimum(f, np.float32(cols - 0.5), out=f)
     np.copyto(ci, f, casting="unsafe")
-    cell += ci
+    if ci.max() >= cols:
+        np.minimum(ci, cols - 1, out=ci)
+    cell32 += ci
+    cell = _scratch.get("cell", k, np.int64)
+    np.copyto(cell, cell32)
     return cell
 
 
 class _Scratch(threading.local):
-    """Per-thread reusable work buffers for the image-sized temporaries of the fusion.
+    """Per-thread reusable work buffers for the temporaries of the fusion.
 
-    A fresh 1.2 MB array costs its page faults on first touch, about a third of the
-    fusion's time when every temporary is new; reusing a few buffers per thread avoids
-    that. Nothing a public function returns is a scratch buffer.
+    A fresh megabyte-sized array costs its page faults on first touch, about a third of
+    the fusion's time when every temporary is new; reusing a few buffers per thread
+    avoids that (and the same few buffers stay in cache from band to band). Nothing a
+    public function returns is a scratch buffer.
     """
 
     def __init__(self) -> None:
@@ -254,18 +276,33 @@ _scratch = _Scratch()
 
 
 def _take(a: np.ndarray, idx: np.ndarray, name: str) -> np.ndarray:
-    """a[idx] into a scratch buffer (np.take in clip mode is ~2x faster than a[idx])."""
-    return np.take(a, idx, mode="clip", out=_scratch.get(name, idx.size, a.dtype))
+    """a[idx] into a scratch buffer (take in clip mode is ~2x faster than a[idx]; the
+    method skips np.take's Python wrapper, which matters at ~50 takes a call)."""
+    return a.take(idx, mode="clip", out=_scratch.get(name, idx.size, a.dtype))
 
 
 def _drop_small_blobs(mask: np.ndarray, min_cells: int) -> np.ndarray:
-    """`mask` without its 8-connected components of fewer than `min_cells` cells."""
+    """`mask` without its 8-connected components of fewer than `min_cells` cells.
+
+    Labels are 16-bit when the grid cannot hold more components than that (two
+    8-connected components never share a 2 x 2 block), which makes the labelling
+    ~15 % faster; the components, and so the result, are the same. With at most 256
+    labels (the usual case) the kept-label lookup is an 8-bit cv2.LUT, 2x faster than
+    np.take, which first widens every label to int64.
+    """
     if min_cells <= 1 or not mask.any():
         return mask
-    _, labels, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
+    rows, cols = mask.shape
+    ltype = cv2.CV_16U if ((rows + 1) // 2) * ((cols + 1) // 2) < 65535 else cv2.CV_32S
+    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+        mask.view(np.uint8), 8, ltype, cv2.CCL_SPAGHETTI)
     big = stats[:, cv2.CC_STAT_AREA] >= min_cells
     big[0] = False
-    return np.take(big, labels)
+    if n > 256:
+        return np.take(big, labels)
+    table = np.zeros(256, np.uint8)
+    table[:n] = big
+    return cv2.LUT(labels.astype(np.uint8), table).view(bool)
 
 
 def _check_inputs(views, backgrounds, bounds, resolution, fill_missing_height, min_blob_cells, floor_margin,
@@ -307,102 +344,215 @@ class _Grid:
     missing: np.ndarray  # bool: some view's missing-depth pixel projects here
 
 
-def _color_changed_flat(color: np.ndarray, bg_color: np.ndarray, t: int, hw: tuple[int, int]) -> np.ndarray:
-    """Flat bool, True where some channel differs by >= t (the colour rule).
+def _color_changed_into(color: np.ndarray, bg_color: np.ndarray, t: int, out: np.ndarray) -> None:
+    """Write into `out` (flat bool) where some channel differs by >= t (the colour rule).
 
     absdiff, then per channel 255 if >= t, then RGB -> grey: a grey value is non-zero
     exactly when one channel is (OpenCV's fixed-point weights give 255 x 0.114 = 29 for
     blue alone), then 0 / 1 viewed as bool: twice as fast as `cv2.inRange` on three
-    channels (and np.flatnonzero is several times faster on bool than on uint8).
+    channels (and np.flatnonzero is several times faster on bool than on uint8). The
+    images go in as a single row: OpenCV then runs each call on this thread instead of
+    splitting its rows over worker threads, whose wake-ups cost more than they save on
+    a band (and stall on a second core that another process holds).
     """
-    npx = hw[0] * hw[1]
-    diff = cv2.absdiff(color, bg_color, dst=_scratch.get("diff", 3 * npx, np.uint8).reshape(hw + (3,)))
+    npx = color.shape[0] * color.shape[1]
+    row = (1, npx)
+    diff = _scratch.get("diff", 3 * npx, np.uint8).reshape(row + (3,))
+    cv2.absdiff(color.reshape(row + (3,)), bg_color.reshape(row + (3,)), dst=diff)
     cv2.threshold(diff, t - 1, 255, cv2.THRESH_BINARY, dst=diff)
-    grey = cv2.cvtColor(diff, cv2.COLOR_RGB2GRAY, dst=_scratch.get("chg", npx, np.uint8).reshape(hw))
+    grey = cv2.cvtColor(diff, cv2.COLOR_RGB2GRAY, dst=out.view(np.uint8).reshape(row))
     cv2.threshold(grey, 0, 1, cv2.THRESH_BINARY, dst=grey)
-    return grey.reshape(-1).view(bool)
 
 
-def _splat_view(grid: _Grid, view: CameraView, bg: CameraView | None, bounds: Bounds, shape: tuple[int, int],
-                resolution: float, pix_offset: int, pix_bits: int, level_floor: bool, floor_margin: float,
-                t_color: int, depth_threshold: float, min_blob_cells: int, fill_requires_color: bool) -> None:
-    """Add one validated view (and its background) to the grid accumulators."""
-    if level_floor and bg is not None:
+@dataclass(frozen=True)
+class _Params:
+    """The options every view and band of one fusion call share (validated)."""
+
+    shape: tuple[int, int]
+    pix_bits: int
+    level_floor: bool
+    floor_margin: float
+    t_color: int
+    depth_threshold: float
+    min_blob_cells: int
+    fill_requires_color: bool
+
+
+@dataclass(frozen=True)
+class _ViewJob:
+    """One validated, levelled view with its background and tables, ready to splat."""
+
+    view: CameraView
+    bg: CameraView | None
+    t: _GridTables  # the view's tables
+    tb: _GridTables | None  # the background's (missing depth is projected with its pose)
+    key_base: int  # (_KEY_OFFSET << pix_bits) + the global index of the view's first pixel
+    rgbx: np.ndarray  # (H*W, 4): the view's rows of the RGBA buffer _winner_colors reads
+
+
+def _view_job(view: CameraView, bg: CameraView | None, bounds: Bounds, resolution: float, pix_offset: int,
+              rgbx: np.ndarray, p: _Params) -> _ViewJob:
+    """Level the view and its background (when asked) and look up their tables."""
+    if p.level_floor and bg is not None:
         correction = _cached_floor_correction(bg, bounds)
         view, bg = _with_pose(view, correction), _with_pose(bg, correction)
-    n_cells = shape[0] * shape[1]
-    depth = view.depth.ravel()
-    hw = view.depth.shape
-    npx = depth.size
-    t = _grid_tables(view, bounds, resolution, shape)
-    ok = np.greater(depth, t.lo, out=_scratch.get("ok", npx, bool))
-    ok &= np.less(depth, t.hi, out=_scratch.get("tmp", npx, bool))
-    sel = np.flatnonzero(ok)
-    d_sel = _take(depth, sel, "d")
-    cell = _cells_at(t, sel, d_sel, shape)
-    hs = _take(t.Fh, sel, "h")
-    hs *= d_sel
-    hs += t.ch
-
-    # Colour ranking: one integer max per cell carries both height and pixel; the same
-    # maximum also tells which cells were observed (top_key >= 0).
-    hq = np.multiply(hs, np.float32(_KEY_SCALE), out=_scratch.get("hq", sel.size, np.float32))
-    if t.reach * _KEY_SCALE >= _KEY_OFFSET:  # only for absurd poses: keep the key in range
-        np.clip(hq, -_KEY_OFFSET, _KEY_OFFSET - 1, out=hq)
-    key = _scratch.get("key", sel.size, np.int64)
-    np.copyto(key, hq, casting="unsafe")
-    key += _KEY_OFFSET
-    key <<= pix_bits
-    key |= sel
-    if pix_offset:
-        key += pix_offset
-    np.maximum.at(grid.top_key, cell, key)
-
-    # Foreground points: the ARC colour-or-depth rule, or height above the margin.
-    k = sel.size
-    fgp = _scratch.get("fgp", k, bool)
+    t = _grid_tables(view, bounds, resolution, p.shape)
+    tb = None
     if bg is not None:
-        changed = _color_changed_flat(view.color, bg.color, t_color, hw)
-        np.take(changed, sel, mode="clip", out=fgp)
-        b_sel = _take(bg.depth.ravel(), sel, "b")
-        dd = np.subtract(d_sel, b_sel, out=_scratch.get("dd", k, np.float32))
-        np.abs(dd, out=dd)
-        tmp = _scratch.get("tmpk", k, bool)
-        tmp2 = _scratch.get("tmpk2", k, bool)
-        np.greater(dd, np.float32(depth_threshold), out=tmp)
-        tmp &= np.not_equal(b_sel, np.float32(0.0), out=tmp2)
-        fgp |= tmp
-        fgp &= np.greater(hs, np.float32(0.0), out=tmp)
-    else:
-        np.greater(hs, np.float32(floor_margin), out=fgp)
-    height = np.zeros(n_cells, np.float32)
-    np.maximum.at(height, cell[fgp], hs[fgp])
-    fg = _drop_small_blobs((height > 0).reshape(shape), min_blob_cells).ravel()
+        same_pose = bg.cam_to_world is view.cam_to_world or (
+            np.array_equal(bg.K, view.K) and np.array_equal(bg.cam_to_world, view.cam_to_world)
+        )
+        tb = t if same_pose else _grid_tables(bg, bounds, resolution, p.shape)
+    return _ViewJob(view, bg, t, tb, (_KEY_OFFSET << p.pix_bits) + pix_offset, rgbx)
+
+
+def _splat_view(grid: _Grid, job: _ViewJob, p: _Params) -> None:
+    """Add one view (and its background) to the grid accumulators.
+
+    The pixels go through in bands of _BAND_ROWS image rows (see there); then the
+    view's foreground blobs are filtered and merged.
+    """
+    rows_img, width = job.view.depth.shape
+    height = _scratch.get("height", p.shape[0] * p.shape[1], np.float32)
+    height.fill(0.0)
+    for r0 in range(0, rows_img, _BAND_ROWS):
+        r1 = min(rows_img, r0 + _BAND_ROWS)
+        band = slice(r0 * width, r1 * width)
+        rules = None
+        if job.bg is not None:
+            rules = _band_rules(job, p, r0, r1, band)
+        # The band's colours as 4-byte pixels while they are in cache, for _winner_colors
+        # (one row: see _color_changed_into).
+        cv2.cvtColor(job.view.color[r0:r1].reshape(1, -1, 3), cv2.COLOR_RGB2RGBA,
+                     dst=job.rgbx[band].reshape(1, -1, 4))
+        _splat_band(grid, height, job, p, band, rules)
+    fg = _drop_small_blobs((height > 0).reshape(p.shape), p.min_blob_cells).ravel()
     np.multiply(height, fg, out=height)  # 0 outside the kept blobs
     np.maximum(grid.height, height, out=grid.height)
     grid.foreground |= fg
 
-    # Missing depth over a valid background (and, by default, a changed colour),
-    # projected at the background's depth.
-    if bg is not None:
-        bd = bg.depth.ravel()
-        if fill_requires_color:
-            # Colour-changed pixels are few: select them first, then test the depths there.
-            gi = np.flatnonzero(changed)
-            gi = gi[(np.take(depth, gi, mode="clip") == 0) & (np.take(bd, gi, mode="clip") > 0)]
-        else:
-            gap = np.equal(depth, 0.0, out=_scratch.get("gap", npx, bool))
-            gap &= np.greater(bd, 0.0, out=_scratch.get("gtmp", npx, bool))
-            gi = np.flatnonzero(gap)
+
+def _splat_band(grid: _Grid, height: np.ndarray, job: _ViewJob, p: _Params, band: slice,
+                rules: _BandRules | None) -> None:
+    """The flat pixels `band` of one view (`rules`: their foreground rules, with a
+    background): colour ranking into grid.top_key, foreground heights into `height`
+    (the view's own), missing-depth cells into grid.missing."""
+    t = job.t
+    depth = job.view.depth.reshape(-1)[band]
+    n = depth.size
+    ok = np.greater(depth, t.lo[band], out=_scratch.get("ok", n, bool))
+    ok &= np.less(depth, t.hi[band], out=_scratch.get("tmp", n, bool))
+    sel = ok.nonzero()[0]  # = np.flatnonzero on a 1-D array, without its Python wrapper
+    if sel.size:
+        d_sel = _take(depth, sel, "d")
+        cell = _cells_at(t, band, sel, d_sel, p.shape)
+        hs = _take(t.Fh[band], sel, "h")
+        hs *= d_sel
+        hs += t.ch
+        _rank_points(grid.top_key, cell, hs, sel, job.key_base + band.start, p.pix_bits, t.reach)
+        fg = _foreground_points(sel, hs, None if rules is None else rules.foreground, p).nonzero()[0]
+        np.maximum.at(height, cell.take(fg), hs.take(fg))
+    if rules is not None:
+        _mark_missing(grid.missing, job, band, depth, rules, p)
+
+
+def _rank_points(top_key: np.ndarray, cell: np.ndarray, hs: np.ndarray, sel: np.ndarray, base: int,
+                 pix_bits: int, reach: float) -> None:
+    """top_key[cell] = max(top_key[cell], key) with key = (height in um << pix_bits) + pixel.
+
+    One integer maximum per cell carries both the highest point and (in its low bits)
+    which pixel it was; the same maximum also tells which cells were observed
+    (top_key >= 0). `base` holds the key offset and the band's first global pixel:
+    ((h + OFFSET) << bits) | pixel is (h << bits) + sel + base.
+    """
+    hq = np.multiply(hs, np.float32(_KEY_SCALE), out=_scratch.get("hq", hs.size, np.float32))
+    if reach * _KEY_SCALE >= _KEY_OFFSET:  # only for absurd poses: keep the key in range
+        np.clip(hq, -_KEY_OFFSET, _KEY_OFFSET - 1, out=hq)
+    key = _scratch.get("key", hs.size, np.int64)
+    np.copyto(key, hq, casting="unsafe")
+    key <<= pix_bits
+    key += sel
+    key += base
+    np.maximum.at(top_key, cell, key)
+
+
+@dataclass
+class _BandRules:
+    """Per pixel of a band (flat bool, scratch): the ARC rules against the background."""
+
+    changed: np.ndarray  # the colour rule
+    bg_valid: np.ndarray  # background depth != 0
+    foreground: np.ndarray  # changed OR (bg_valid AND |depth - bg_depth| > depth_threshold)
+
+
+def _band_rules(job: _ViewJob, p: _Params, r0: int, r1: int, band: slice) -> _BandRules:
+    """The foreground rules of image rows r0:r1 (flat pixels `band`) of a view.
+
+    Per pixel rather than per in-grid point: that would gather the background depth
+    and the colour rule at every point, and a gather costs more than these streaming
+    passes over a band that is in cache.
+    """
+    n = band.stop - band.start
+    changed = _scratch.get("changed", n, bool)
+    _color_changed_into(job.view.color[r0:r1], job.bg.color[r0:r1], p.t_color, changed)
+    depth, bg_depth = job.view.depth.reshape(-1)[band], job.bg.depth.reshape(-1)[band]
+    bg_valid = np.not_equal(bg_depth, np.float32(0.0), out=_scratch.get("bg_valid", n, bool))
+    dd = np.subtract(depth, bg_depth, out=_scratch.get("dd", n, np.float32))
+    np.abs(dd, out=dd)
+    fg = np.greater(dd, np.float32(p.depth_threshold), out=_scratch.get("fg_rule", n, bool))
+    fg &= bg_valid
+    fg |= changed
+    return _BandRules(changed, bg_valid, fg)
+
+
+def _foreground_points(sel: np.ndarray, hs: np.ndarray, fg_rule: np.ndarray | None, p: _Params) -> np.ndarray:
+    """Bool per in-grid point: foreground by the ARC rule (`fg_rule`, per pixel) and
+    above the floor, or (without background) higher than floor_margin."""
+    fgp = _scratch.get("fgp", sel.size, bool)
+    if fg_rule is None:
+        return np.greater(hs, np.float32(p.floor_margin), out=fgp)
+    fg_rule.take(sel, mode="clip", out=fgp)
+    fgp &= np.greater(hs, np.float32(0.0), out=_scratch.get("tmpk", sel.size, bool))
+    return fgp
+
+
+def _mark_missing(missing: np.ndarray, job: _ViewJob, band: slice, depth: np.ndarray, rules: _BandRules,
+                  p: _Params) -> None:
+    """Mark the cells of the band's missing-depth pixels, projected at the background's
+    depth: depth 0 over a valid background (and, by default, a changed colour). Done
+    band by band while the band's depths and rules are in cache."""
+    gap = np.equal(depth, np.float32(0.0), out=_scratch.get("gap", depth.size, bool))
+    gap &= rules.bg_valid  # != 0 is > 0: depths are validated >= 0
+    if p.fill_requires_color:
+        gap &= rules.changed
+    gi = gap.nonzero()[0]
+    if gi.size:
+        tb = job.tb
+        g_d = _take(job.bg.depth.reshape(-1)[band], gi, "gd")
+        inside = (g_d > _take(tb.lo[band], gi, "glo")) & (g_d < _take(tb.hi[band], gi, "ghi"))
+        gi, g_d = gi[inside], g_d[inside]
         if gi.size:
-            if bg.cam_to_world is not view.cam_to_world and not (
-                np.array_equal(bg.K, view.K) and np.array_equal(bg.cam_to_world, view.cam_to_world)
-            ):
-                t = _grid_tables(bg, bounds, resolution, shape)
-            g_d = _take(bd, gi, "gd")
-            inside = (g_d > _take(t.lo, gi, "glo")) & (g_d < _take(t.hi, gi, "ghi"))
-            gi, g_d = gi[inside], g_d[inside]
-            grid.missing[_cells_at(t, gi, g_d, shape)] = True
+            missing[_cells_at(tb, band, gi, g_d, p.shape)] = True
+
+
+def _winner_colors(top_key: np.ndarray, rgbx: np.ndarray, pix_bits: int, shape: tuple[int, int]) -> np.ndarray:
+    """(rows, cols, 3) uint8: the colour of each cell's winning pixel (the key's low
+    bits), black where no point landed (key -1).
+
+    `rgbx` (total + 1, 4) holds the views' pixels end to end as 4-byte RGBA (global
+    pixel p in row p) and a last row to make black; an unobserved cell's key -1 has all
+    pixel bits set, which the minimum with `total` sends there. So the colours are one
+    gather of 4-byte items with no mask: numpy's take has fast paths for 1, 2, 4, 8,
+    16 and 32-byte items (3-byte pixels would be a memmove per element, three 1-byte
+    gathers three passes over the buffer).
+    """
+    total = rgbx.shape[0] - 1
+    rgbx[total] = 0
+    pix = np.bitwise_and(top_key, (1 << pix_bits) - 1)
+    np.minimum(pix, total, out=pix)
+    px = rgbx.view(np.uint32).reshape(-1).take(pix, mode="clip")
+    rgb = cv2.cvtColor(px.view(np.uint8).reshape(1, -1, 4), cv2.COLOR_RGBA2RGB)
+    return rgb.reshape(shape + (3,))
 
 
 #: With threads > 1, views are splatted on a small shared thread pool (numpy and OpenCV
@@ -474,19 +624,24 @@ def fuse_heightmap(
     pix_bits = int(offsets[-1]).bit_length()
     if pix_bits > 30:
         raise PerceptionInputError(f"views: {int(offsets[-1])} pixels in all is more than the fusion supports (2^30)")
+    if threads is not None and (isinstance(threads, bool) or int(threads) != threads or threads < 1):
+        raise PerceptionInputError(f"threads: expected None or a positive integer, got {threads}")
+    params = _Params(shape, pix_bits, bool(level_floor), float(floor_margin), t_color, float(depth_threshold),
+                     int(min_blob_cells), bool(fill_requires_color))
+
     def new_grid() -> _Grid:
         return _Grid(top_key=np.full(n_cells, -1, np.int64), height=np.zeros(n_cells, np.float32),
                      foreground=np.zeros(n_cells, bool), missing=np.zeros(n_cells, bool))
 
+    # The views' colours end to end, then one black pixel: each view copies its own part.
+    rgbx = _scratch.get("rgbx", 4 * (int(offsets[-1]) + 1), np.uint8).reshape(-1, 4)
+
     def splat(i: int, grid: _Grid) -> _Grid:
         view, bg = pairs[i]
-        _splat_view(grid, view, bg, bounds, shape, float(resolution), int(offsets[i]), pix_bits, bool(level_floor),
-                    float(floor_margin), t_color, float(depth_threshold), int(min_blob_cells),
-                    bool(fill_requires_color))
+        own = rgbx[offsets[i]: offsets[i + 1]]
+        _splat_view(grid, _view_job(view, bg, bounds, float(resolution), int(offsets[i]), own, params), params)
         return grid
 
-    if threads is not None and (isinstance(threads, bool) or int(threads) != threads or threads < 1):
-        raise PerceptionInputError(f"threads: expected None or a positive integer, got {threads}")
     workers = _workers(len(pairs), threads)
     if workers > 1:
         grids = list(_pool(workers).map(lambda i: splat(i, new_grid()), range(len(pairs))))
@@ -501,22 +656,8 @@ def fuse_heightmap(
         for i in range(len(pairs)):
             splat(i, grid)
 
-    # Colour of each cell's highest point: the views' images laid end to end in one
-    # buffer, one gather per channel at the winning global pixels.
     observed = grid.top_key >= 0
-    seen = np.flatnonzero(observed)
-    winner = grid.top_key[seen]
-    winner &= (1 << pix_bits) - 1
-    winner *= 3
-    rgb = _scratch.get("rgb", 3 * int(offsets[-1]), np.uint8)
-    for i, (view, _) in enumerate(pairs):
-        np.copyto(rgb[3 * offsets[i]: 3 * offsets[i + 1]], view.color.reshape(-1))
-    planes = []
-    for ch in range(3):
-        plane = np.zeros(n_cells, np.uint8)
-        plane[seen] = np.take(rgb, winner + ch, mode="clip")
-        planes.append(plane.reshape(shape))
-    color = cv2.merge(planes)
+    color = _winner_colors(grid.top_key, rgbx, pix_bits, shape)
 
     height = grid.height
     np.clip(height, 0.0, z_range, out=height)

@@ -360,3 +360,44 @@ def test_threads_do_not_change_the_result_and_survive_a_fork():
     assert child == pytest.approx(float(two.height.sum()))
     with pytest.raises(PerceptionInputError, match="threads"):
         fuse_heightmap(views, bgs, BOUNDS, RES, threads=0)
+
+
+def test_band_size_does_not_change_the_result(monkeypatch):
+    """The fusion walks each image in bands of rows; where the bands end (one-row bands,
+    a last shorter band: 240 rows in bands of 7, one band for all) must not change any
+    output."""
+    import perception.heightmap as heightmap
+
+    box = Box(lo=(-0.0307, -0.0293, 0.0), hi=(0.0293, 0.0307, 0.06))
+    glass = Box(lo=(-0.1507, 0.0407, 0.0), hi=(-0.0893, 0.1007, 0.05), rgb=(230, 230, 230))
+    cams = [look_at((-0.25, 0.02, 0.45), (0.0, 0.0, 0.0)), look_at((0.25, -0.03, 0.5), (0.0, 0.0, 0.0))]
+    views, bgs = [], []
+    for T in cams:
+        v, sid = render(T, [box, glass])
+        d = v.depth.copy()
+        d[sid == 2] = 0.0  # a glass without depth: filled cells too
+        views.append(CameraView(v.color, d, v.K, T))
+        bgs.append(render(T, [])[0])
+    for options in ({}, {"fill_requires_color": False}, {"level_floor": False}):
+        runs = []
+        for rows in (heightmap._BAND_ROWS, 1, 7, 1000):
+            monkeypatch.setattr(heightmap, "_BAND_ROWS", rows)
+            runs.append(fuse_heightmap(views, bgs, BOUNDS, RES, **options))
+        assert runs[0].filled.any() and runs[0].foreground.any()
+        for other in runs[1:]:
+            for name in ("color", "height", "foreground", "observed", "filled"):
+                np.testing.assert_array_equal(getattr(other, name), getattr(runs[0], name), err_msg=name)
+
+
+@pytest.mark.parametrize("specks", [100, 300])  # labels that fit in 8 bits, and more than 256
+def test_blob_filter_keeps_exactly_the_large_components(specks):
+    from perception.heightmap import _drop_small_blobs
+
+    mask = np.zeros((150, 200), bool)
+    rows, cols = np.divmod(np.arange(specks), 60)
+    mask[3 * rows, 3 * cols] = True  # isolated single cells (3 apart) in the top rows
+    mask[100:110, 100:110] = True  # and one 100-cell blob
+    expected = np.zeros_like(mask)
+    expected[100:110, 100:110] = True
+    np.testing.assert_array_equal(_drop_small_blobs(mask, 50), expected)
+    np.testing.assert_array_equal(_drop_small_blobs(mask, 1), mask)
