@@ -70,6 +70,7 @@ class RunStats:
     recoveries: int = 0
     recoveries_failed: int = 0
     rejected: Counter = field(default_factory=Counter)  # proposals given up before trying, by reason
+    dropped: int = 0  # objects lost from the tool in transfer
     last: dict[str, Any] = field(default_factory=dict)
 
     def on_event(self, kind: str, data: dict[str, Any]) -> None:
@@ -83,6 +84,8 @@ class RunStats:
                 self.recognition_correct += 1
         elif kind == "place":
             self.placed += 1
+        elif kind == "dropped":
+            self.dropped += 1
         elif kind == "rejected":
             self.rejected["unsafe" if str(data.get("reason", "")).startswith("unsafe") else
                           str(data.get("reason"))] += 1
@@ -264,6 +267,7 @@ def _summarise(cell: Cell, stats: RunStats, wall_start: float, initial: list[str
         "successes": dict(stats.successes),
         "attempts_total": sum(stats.attempts.values()),
         "rejected": dict(stats.rejected),
+        "dropped": stats.dropped,
         "successes_total": sum(stats.successes.values()),
         "placed": stats.placed,
         "recognitions": stats.recognitions,

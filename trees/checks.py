@@ -15,7 +15,8 @@ from py_trees.common import Status
 
 from trees.base import TaskBehaviour
 from trees.motion import above
-from trees.tools import holding, let_go, stop_holding
+from trees.place import carry_over, lower_and_release
+from trees.tools import holding, stop_holding
 
 BACK_IN_SOURCE_G = 20.0  # the source weighs within this of its reading before the pick
 
@@ -55,10 +56,9 @@ class SinglePick(TaskBehaviour):
             return Status.SUCCESS
         cell, motion = self.task.cell, self.task.motion
         source = cell.locations[self.source()]
-        arm = cell.arm
-        arm.move_to(above(arm.pose().xyz, motion.safe_z))
-        arm.move_to(above(np.asarray(source.center, dtype=float), motion.safe_z))
-        let_go(cell)
+        centre = np.asarray(source.center, dtype=float)
+        carry_over(cell, centre, motion)
+        lower_and_release(cell, centre, motion)
         self.task.emit("put_back", location=source.name, reason="double pick",
                        measured_kg=result.measured_mass, name=result.name)
         self.feedback_message = (f"double pick ({result.measured_mass * 1000:.0f} g for {result.name or 'unknown'}): "

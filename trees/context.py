@@ -86,10 +86,12 @@ class MotionSettings:
     approach_speed: float = 0.15  # m/s for guarded approaches
     place_speed: float = 0.3
     descend_speed: float = 0.5  # guarded descent from travel height to the pre-approach pose
+    carry_speed_jaws: float = 0.5  # m/s: transfers with the jaws (a friction grip), not the arm's full speed
     leak_kpa: float = 5.0  # a failed seal with at least this vacuum is a leak (a porous surface)
     side_tilt_deg: float = 20.0  # suction side: the approach is this far below horizontal
     grasp_depth: float = 0.03  # grasp down: finger tips this far below the object's top
     grasp_margin: float = 0.02  # jaws open this much wider than the proposed opening
+    grasp_width_tolerance: float = 0.008  # closed wider than the proposed opening + this: two objects, let go
     max_opening: float = 0.11  # the jaws' full opening, metres
     finger_thickness: float = 0.012  # across the jaw: what a flush grasp slides along the wall
     finger_floor_clearance: float = 0.004  # finger tips stop this far above the bin floor

@@ -12,6 +12,7 @@ from hal.types import Pose
 from trees.base import TaskBehaviour
 from trees.motion import above, pose_along
 from trees.primitives import PRIMITIVES, Outcome, Place, overshoot_above_floor, suction_axis
+from trees.place import lower_and_release
 from trees.tools import GRIPPER_TOOL, holding, stop_holding
 
 __all__ = ["Pick", "SelectProposal", "PickWithPrimitives", "lift", "approach_axis", "overshoot_above_floor"]
@@ -65,8 +66,9 @@ class PickWithPrimitives(TaskBehaviour):
     but neither is an attempt of its primitive (the trace has them as `rejected`).
     """
 
-    READS = ("decision",)
+    READS = ("decision", "source_grams_before")
     WRITES = ("pick",)
+    HEAVIER_THAN_ANY_KG = 0.02  # the source lost this much more than its heaviest item: two objects
 
     def step(self) -> Status:
         cell, motion = self.task.cell, self.task.motion
@@ -92,6 +94,9 @@ class PickWithPrimitives(TaskBehaviour):
                 pick = Pick(proposal, outcome.axis, outcome.contact, primitive.tool)  # type: ignore[arg-type]
                 if not lift(cell, pick, motion):
                     outcome = Outcome(False, "lost during lift", None, outcome.axis, outcome.reading)
+                elif self._two_or_more():  # weighed before leaving the bin: back in at once
+                    lower_and_release(cell, np.asarray(pick.contact.xyz, dtype=float), motion)
+                    outcome = Outcome(False, "double pick", None, outcome.axis, outcome.reading)
             line = self._attempt(proposal, outcome)
             if outcome.success:
                 self.bb.pick = pick
@@ -100,6 +105,17 @@ class PickWithPrimitives(TaskBehaviour):
             reasons.append(line)
         self.feedback_message = "; ".join(reasons) or "no alternatives"
         return Status.FAILURE
+
+    def _two_or_more(self) -> bool:
+        """The source scale lost more than any one item it holds weighs."""
+        scale, before = self.task.cell.scale_of(self.source()), self.read("source_grams_before")
+        if scale is None or before is None:
+            return False
+        goal = self.task.goal
+        listed = goal.candidates(self.source()) if goal is not None else None
+        masses = [m for n, m in self.task.masses.items() if listed is None or n in listed]
+        lost_kg = (before - scale.reading().grams) / 1000.0
+        return bool(masses) and lost_kg > max(masses) + self.HEAVIER_THAN_ANY_KG
 
     def _refused(self, primitive, proposal, place: Place) -> str:
         """Why the safety envelope refuses this alternative's approach ("" if it does not)."""

@@ -198,11 +198,13 @@ class GraspPrimitive:
             return Outcome(False, BLOCKED, None, axis, opening, aborted=True)  # type: ignore[arg-type]
         result = arm.guarded_move(goal, motion.approach_speed)
         reading = gripper.close_jaws()  # type: ignore[union-attr]
-        if reading.object_detected:
+        too_wide = reading.width > float(proposal.width) + motion.grasp_width_tolerance
+        if reading.object_detected and not too_wide:
             return Outcome(True, "grasped", result.pose, axis, reading.width)  # type: ignore[arg-type]
         stop_holding(cell)
         arm.move_to(pre)
-        reason = "closed on nothing" if result.hit or result.travelled > 0 else "no room"
+        # wider than the object the proposal saw: the closing fingers swept a neighbour in
+        reason = "wider than proposed" if reading.object_detected else "closed on nothing"
         return Outcome(False, reason, None, axis, reading.width)  # type: ignore[arg-type]
 
 

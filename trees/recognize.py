@@ -10,6 +10,7 @@ from trees.base import TaskBehaviour
 from hal.types import Pose
 from trees.motion import above, turned_about_z
 from trees.perceive import frame_to_view
+from trees.tools import carry
 
 MIN_OBJECT_PIXELS = 30
 
@@ -23,9 +24,9 @@ class PresentToCameras(TaskBehaviour):
         cell, motion = self.task.cell, self.task.motion
         arm = cell.arm
         point = np.asarray(cell.recognition.present_point, dtype=float)
-        arm.move_to(above(arm.pose().xyz, motion.safe_z))
-        arm.move_to(above(point, motion.safe_z))
-        pose = arm.move_to(above(point, point[2]))
+        carry(cell, above(arm.pose().xyz, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
+        carry(cell, above(point, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
+        pose = carry(cell, point, jaws_speed=motion.carry_speed_jaws)
         self.bb.recognition_frames = [cell.camera(name).capture() for name in cell.recognition.cameras]
         self.bb.tcp_at_capture = pose.xyz
         self.feedback_message = f"{len(cell.recognition.cameras)} recognition frames"

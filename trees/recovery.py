@@ -21,7 +21,8 @@ from hal.errors import HalError
 from hal.interfaces import Arm, LifecycleState
 from trees.base import TaskBehaviour
 from trees.motion import above
-from trees.tools import holding, let_go
+from trees.place import carry_over, lower_and_release
+from trees.tools import holding
 
 BACKOFF_S = (0.05, 0.2, 0.8)  # waits before each reconnect attempt
 
@@ -78,8 +79,9 @@ class RecoverDevice(TaskBehaviour):
         arm.move_to(above(arm.pose().xyz, motion.safe_z))
         if holding(cell):  # still holding: back where it came from, then start over
             source = cell.locations[self.source()]
-            arm.move_to(above(np.asarray(source.center, dtype=float), motion.safe_z))
-            let_go(cell)
+            centre = np.asarray(source.center, dtype=float)
+            carry_over(cell, centre, motion)
+            lower_and_release(cell, centre, motion)
             self.task.emit("put_back", location=source.name, reason="arm fault")
         arm.home()
 

@@ -29,6 +29,19 @@ def gripping(cell: Cell) -> bool:
     return cell.arm.tool == GRIPPER_TOOL and cell.gripper is not None
 
 
+def carry(cell: Cell, target_xyz, speed: float | None = None, jaws_speed: float | None = None):
+    """Move the held object to `target_xyz` pointing down: the cup at the arm's speed; the
+    jaws keep their angle about z (turning would swing the object about the fingers) at
+    `jaws_speed` (a friction grip is carried more gently than a sealed cup)."""
+    from hal.types import Pose
+    from trees.motion import above
+
+    arm = cell.arm
+    if gripping(cell):
+        return arm.move_to(Pose.from_arrays(target_xyz, arm.pose().orientation), jaws_speed)
+    return arm.move_to(above(target_xyz, float(target_xyz[2])), speed)
+
+
 def holding(cell: Cell) -> bool:
     """Does the active tool still hold something (seal flag, or fingers stopped on an object)?"""
     if gripping(cell):
