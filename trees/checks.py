@@ -19,6 +19,7 @@ from trees.place import carry_over, lower_and_release
 from trees.tools import holding, stop_holding
 
 BACK_IN_SOURCE_G = 20.0  # the source weighs within this of its reading before the pick
+BY_WEIGHT_KG = 0.008  # a dropped object is named by weight only when one candidate is this close
 
 
 class StillHolding(TaskBehaviour):
@@ -31,16 +32,31 @@ class StillHolding(TaskBehaviour):
         stop_holding(cell)
         source = self.source()
         scale, before = cell.scale_of(source), self.read("source_grams_before")
-        back = None
+        back, name = None, None
         if scale is not None and before is not None:
-            back = abs(scale.reading().grams - before) <= BACK_IN_SOURCE_G
-        if self.task.state is not None:
-            self.task.state.touch(source, self.task.clock.now())
-        self.task.emit("dropped", back_in_source=back)
+            lost_kg = (before - scale.reading().grams) / 1000.0
+            back = abs(lost_kg) * 1000.0 <= BACK_IN_SOURCE_G
+            if not back:
+                name = self._by_weight(lost_kg)
+        state = self.task.state
+        if state is not None:
+            state.touch(source, self.task.clock.now())
+            if name is not None and state.where(name) == source:  # it left the source for no location
+                state.remove(source, name, self.task.clock.now())
+        self.task.emit("dropped", back_in_source=back, name=name)
         where = {True: "it fell back into the source", False: "it is not back in the source",
                  None: "no scale says where"}[back]
-        self.feedback_message = f"object dropped in transfer: {where}"
+        self.feedback_message = f"object dropped in transfer: {where}" + (f" ({name}, by weight)" if name else "")
         return Status.FAILURE
+
+    def _by_weight(self, lost_kg: float) -> str | None:
+        """Which item the source is missing, if its weight says so unambiguously: the one
+        candidate within `BY_WEIGHT_KG` of what the source lost."""
+        goal = self.task.goal
+        listed = goal.candidates(self.source()) if goal is not None else None
+        near = [n for n, m in self.task.masses.items()
+                if (listed is None or n in listed) and abs(m - lost_kg) <= BY_WEIGHT_KG]
+        return near[0] if len(near) == 1 else None
 
 
 class SinglePick(TaskBehaviour):

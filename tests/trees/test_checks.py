@@ -44,16 +44,24 @@ def test_a_drop_back_into_the_source_is_noticed_and_the_source_marked_touched(ce
     write(source_grams_before=1000.0)
     check = StillHolding()
     assert tick(check, task) is Status.FAILURE
-    assert events == [("dropped", {"back_in_source": True})]
+    assert events == [("dropped", {"back_in_source": True, "name": None})]
     assert "fell back into the source" in check.feedback_message
     assert "tote" in task.state.touched and task.state.snapshot()["tote"] == ["cup"]
 
 
-def test_a_drop_elsewhere_says_so(cell_with_scale):
+def test_a_drop_elsewhere_says_so_and_names_the_object_by_weight(cell_with_scale):
     task, events = cell_with_scale(800.0, good_spots=())
+    task.masses = {"cup": 0.2, "mug": 0.35}
     write(source_grams_before=1000.0)
     assert tick(StillHolding(), task) is Status.FAILURE
-    assert events == [("dropped", {"back_in_source": False})]
+    assert events == [("dropped", {"back_in_source": False, "name": "cup"})]  # 200 g left: the cup
+    assert task.state.snapshot()["tote"] == []  # the tracker knows it is in no location now
+    task2, events2 = cell_with_scale(750.0, good_spots=())
+    task2.masses = {"cup": 0.2, "mug": 0.35}
+    write(source_grams_before=1000.0)
+    tick(StillHolding(), task2)
+    assert events2 == [("dropped", {"back_in_source": False, "name": None})]  # 250 g: no item weighs that
+    assert task2.state.snapshot()["tote"] == ["cup"]
 
 
 def test_a_double_pick_is_put_back_into_the_source(cell_with_scale):
