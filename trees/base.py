@@ -82,6 +82,15 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
         """The location this attempt picks from (`choose source` sets it; the cell's source by default)."""
         return self.read("source") or self.task.cell.source()
 
+    def candidate_masses(self) -> dict[str, float]:
+        """Catalog masses (kg) of the items the source may hold: what the goal lists there,
+        or every catalog item when it lists nothing (unknowns, no goal)."""
+        goal = self.task.goal
+        listed = goal.candidates(self.source()) if goal is not None else None
+        if not listed:
+            return dict(self.task.masses)
+        return {n: m for n, m in self.task.masses.items() if n in listed}
+
     def read(self, key: str, default=None):
         """A blackboard value of this behaviour's namespace, or `default` if unset."""
         try:

@@ -14,49 +14,61 @@ import numpy as np
 from py_trees.common import Status
 
 from trees.base import TaskBehaviour
-from trees.motion import above
-from trees.place import carry_over, lower_and_release
-from trees.tools import holding, stop_holding
+from trees.tools import carry_over, holding, lower_and_release, stop_holding
 
 BACK_IN_SOURCE_G = 20.0  # the source weighs within this of its reading before the pick
 BY_WEIGHT_KG = 0.008  # a dropped object is named by weight only when one candidate is this close
+
+
+def report_drop(behaviour: TaskBehaviour, name: str | None = None, where: str | None = None,
+                name_by_weight: bool = True) -> str:
+    """The tool lost its object: release the tool, say where the source scale puts it, tell
+    the tracker; returns the feedback line.
+
+    Back in the source (its scale is back at its reading before the pick): the source is
+    touched. Not back: it is in no location of the cell, and the item (`name`, or, when
+    not given and `name_by_weight`, the one candidate whose weight matches what the
+    source lost) leaves the source in the tracker.
+    """
+    task = behaviour.task
+    cell = task.cell
+    stop_holding(cell)
+    source = behaviour.source()
+    scale, before = cell.scale_of(source), behaviour.read("source_grams_before")
+    back, by_weight = None, False
+    if scale is not None and before is not None:
+        lost_kg = (before - scale.reading().grams) / 1000.0
+        back = abs(lost_kg) * 1000.0 <= BACK_IN_SOURCE_G
+        if not back and name is None and name_by_weight:
+            name, by_weight = _by_weight(behaviour, lost_kg), True
+    state = task.state
+    if state is not None:
+        state.touch(source, task.clock.now())
+        if back is False and name is not None and state.where(name) == source:  # it left for no location
+            state.remove(source, name, task.clock.now())
+    task.emit("dropped", back_in_source=back, name=name, **({"where": where} if where else {}))
+    if where:
+        return f"{name or 'the object'} dropped {where}"
+    told = {True: "it fell back into the source", False: "it is not back in the source",
+            None: "no scale says where"}[back]
+    return f"object dropped in transfer: {told}" + (f" ({name}, by weight)" if name and by_weight else "")
+
+
+def _by_weight(behaviour: TaskBehaviour, lost_kg: float) -> str | None:
+    """Which item the source is missing, if its weight says so unambiguously: the one
+    candidate within `BY_WEIGHT_KG` of what the source lost."""
+    near = [n for n, m in behaviour.candidate_masses().items() if abs(m - lost_kg) <= BY_WEIGHT_KG]
+    return near[0] if len(near) == 1 else None
 
 
 class StillHolding(TaskBehaviour):
     READS = ("source_grams_before",)
 
     def step(self) -> Status:
-        cell = self.task.cell
-        if holding(cell):
+        if holding(self.task.cell):
             return Status.SUCCESS
-        stop_holding(cell)
-        source = self.source()
-        scale, before = cell.scale_of(source), self.read("source_grams_before")
-        back, name = None, None
-        if scale is not None and before is not None:
-            lost_kg = (before - scale.reading().grams) / 1000.0
-            back = abs(lost_kg) * 1000.0 <= BACK_IN_SOURCE_G
-            if not back:
-                name = self._by_weight(lost_kg)
-        state = self.task.state
-        if state is not None:
-            state.touch(source, self.task.clock.now())
-            if name is not None and state.where(name) == source:  # it left the source for no location
-                state.remove(source, name, self.task.clock.now())
-        self.task.emit("dropped", back_in_source=back, name=name)
-        where = {True: "it fell back into the source", False: "it is not back in the source",
-                 None: "no scale says where"}[back]
-        self.feedback_message = f"object dropped in transfer: {where}" + (f" ({name}, by weight)" if name else "")
+        self.feedback_message = report_drop(self)
         return Status.FAILURE
-
-    def _by_weight(self, lost_kg: float) -> str | None:
-        """Which item the source is missing, if its weight says so unambiguously: the one
-        candidate within `BY_WEIGHT_KG` of what the source lost."""
-        goal = self.task.goal
-        listed = goal.candidates(self.source()) if goal is not None else None
-        near = [n for n, m in self.task.masses.items()
-                if (listed is None or n in listed) and abs(m - lost_kg) <= BY_WEIGHT_KG]
-        return near[0] if len(near) == 1 else None
 
 
 class SinglePick(TaskBehaviour):
@@ -84,7 +96,5 @@ class SinglePick(TaskBehaviour):
     def _heavier_than_any(self, result) -> bool:
         if result.name is not None or result.measured_mass is None:
             return False
-        goal = self.task.goal
-        listed = goal.candidates(self.source()) if goal is not None else None
-        masses = [m for n, m in self.task.masses.items() if listed is None or n in listed]
+        masses = self.candidate_masses().values()
         return bool(masses) and result.measured_mass > max(masses) + self.HEAVIER_THAN_ANY_KG

@@ -12,8 +12,7 @@ from hal.types import Pose
 from trees.base import TaskBehaviour
 from trees.motion import above, pose_along
 from trees.primitives import PRIMITIVES, Outcome, Place, overshoot_above_floor, suction_axis
-from trees.place import lower_and_release
-from trees.tools import GRIPPER_TOOL, holding, stop_holding
+from trees.tools import GRIPPER_TOOL, holding, lower_and_release, stop_holding
 
 __all__ = ["Pick", "SelectProposal", "PickWithPrimitives", "lift", "approach_axis", "overshoot_above_floor"]
 
@@ -111,9 +110,7 @@ class PickWithPrimitives(TaskBehaviour):
         scale, before = self.task.cell.scale_of(self.source()), self.read("source_grams_before")
         if scale is None or before is None:
             return False
-        goal = self.task.goal
-        listed = goal.candidates(self.source()) if goal is not None else None
-        masses = [m for n, m in self.task.masses.items() if listed is None or n in listed]
+        masses = self.candidate_masses().values()
         lost_kg = (before - scale.reading().grams) / 1000.0
         return bool(masses) and lost_kg > max(masses) + self.HEAVIER_THAN_ANY_KG
 
@@ -144,9 +141,6 @@ class PickWithPrimitives(TaskBehaviour):
                        position=[round(float(v), 4) for v in proposal.position], **extra)
         shown = f"{outcome.reading * 1000:.0f} mm" if jaws else f"{outcome.reading:.0f} kPa"
         return f"{proposal.primitive} {outcome.reason} ({shown})"
-
-
-SuctionPick = PickWithPrimitives  # the name of the suction-only era, kept for callers
 
 
 def lift(cell, pick: Pick, motion) -> bool:

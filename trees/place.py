@@ -1,34 +1,13 @@
 """Place the held object where the task wants it: over a spot, lower until contact, release."""
 from __future__ import annotations
 
-import numpy as np
 from py_trees.common import Status
 
-from hal.types import Pose
 from trees.base import TaskBehaviour
-from trees.motion import above
-from trees.tools import carry, holding, let_go, stop_holding
+from trees.checks import report_drop
+from trees.tools import carry_over, holding, lower_and_release
 
 CONFIRM_FRACTION = 0.5  # the bin's scale must gain at least this share of the object's mass
-
-
-def carry_over(cell, spot: np.ndarray, motion) -> None:
-    """Up to travel height and over `spot`, holding the object as the tool needs."""
-    carry(cell, above(cell.arm.pose().xyz, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
-    carry(cell, above(spot, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
-
-
-def lower_and_release(cell, spot: np.ndarray, motion):
-    """Guarded descent until the held object (or the tool) touches, release, back up.
-
-    Never let go from travel height: a dropped object can bounce out of its bin.
-    """
-    arm = cell.arm
-    down = arm.guarded_move(Pose.from_arrays(np.asarray(spot, float) + np.array([0, 0, 0.005]),
-                                             arm.pose().orientation), motion.place_speed)
-    let_go(cell)
-    arm.move_to(above(down.pose.xyz, motion.safe_z))
-    return down
 
 
 class PlaceInStorage(TaskBehaviour):
@@ -52,7 +31,9 @@ class PlaceInStorage(TaskBehaviour):
         spot = planner.place_spot(loc.center, loc.size, planner.placed(bin_name))
         carry_over(cell, spot, motion)
         if not holding(cell):  # lost on the way here: nothing to place, and the tracker must know
-            return self._lost_in_transfer(name)
+            self.feedback_message = report_drop(self, name, where="on the way to the destination",
+                                                name_by_weight=False)
+            return Status.FAILURE
         down = lower_and_release(cell, spot, motion)
         gained = None if before is None else (scale.reading().grams - before) / 1000.0
         expected = self.task.masses.get(name) if name else None
@@ -63,23 +44,6 @@ class PlaceInStorage(TaskBehaviour):
         self._track(name, bin_name, recognition, gained)
         self.feedback_message = f"{name or 'unknown'} in {bin_name}" + ("" if confirmed else " (scale disagrees)")
         return Status.SUCCESS
-
-    def _lost_in_transfer(self, name: str | None) -> Status:
-        """The object fell on the way to its destination: where it is, no scale of the cell
-        says; it leaves the source in the tracker (it is in no location now)."""
-        cell = self.task.cell
-        stop_holding(cell)
-        source = self.source()
-        scale, before = cell.scale_of(source), self.read("source_grams_before")
-        back = None if scale is None or before is None else abs(scale.reading().grams - before) <= 20.0
-        self.task.emit("dropped", back_in_source=back, name=name, where="on the way to the destination")
-        state = self.task.state
-        if state is not None:
-            state.touch(source, self.task.clock.now())
-            if back is False and name is not None:
-                state.remove(source, name, self.task.clock.now())
-        self.feedback_message = f"{name or 'the object'} dropped on the way to its destination"
-        return Status.FAILURE
 
     def _track(self, name: str | None, bin_name: str, recognition, gained: float | None) -> None:
         """Tell the state tracker, and check the move against both scales."""

@@ -63,7 +63,7 @@ class Recognize(TaskBehaviour):
             self.feedback_message = "object not visible and no scale"
             return Status.FAILURE
         allowed = self._candidates()
-        masses = self.task.masses if allowed is None else {n: m for n, m in self.task.masses.items() if n in allowed}
+        masses = self.candidate_masses()
         result = identify(self._among(distances, allowed), measured, masses)
         presentations, method = 1, "images and weight"
         while self._ambiguous(result) and presentations < self.PRESENTATIONS:

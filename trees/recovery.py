@@ -21,8 +21,7 @@ from hal.errors import HalError
 from hal.interfaces import Arm, LifecycleState
 from trees.base import TaskBehaviour
 from trees.motion import above
-from trees.place import carry_over, lower_and_release
-from trees.tools import holding
+from trees.tools import carry_over, holding, lower_and_release
 
 BACKOFF_S = (0.05, 0.2, 0.8)  # waits before each reconnect attempt
 

@@ -7,7 +7,11 @@ single-tool arm's "tool0") means the suction cup does (the seal flag).
 """
 from __future__ import annotations
 
+import numpy as np
+
 from hal.cell import Cell
+from hal.types import Pose
+from trees.motion import above
 
 SUCTION_TOOL = "suction"
 GRIPPER_TOOL = "gripper"
@@ -63,3 +67,22 @@ def stop_holding(cell: Cell) -> None:
         cell.gripper.open()  # type: ignore[union-attr]
     else:
         cell.suction.off()
+
+
+def carry_over(cell: Cell, spot: np.ndarray, motion) -> None:
+    """Up to travel height and over `spot`, holding the object as the tool needs."""
+    carry(cell, above(cell.arm.pose().xyz, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
+    carry(cell, above(spot, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
+
+
+def lower_and_release(cell: Cell, spot: np.ndarray, motion):
+    """Guarded descent until the held object (or the tool) touches, release, back up.
+
+    Never let go from travel height: a dropped object can bounce out of its bin.
+    """
+    arm = cell.arm
+    down = arm.guarded_move(Pose.from_arrays(np.asarray(spot, float) + np.array([0, 0, 0.005]),
+                                             arm.pose().orientation), motion.place_speed)
+    let_go(cell)
+    arm.move_to(above(down.pose.xyz, motion.safe_z))
+    return down

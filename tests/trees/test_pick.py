@@ -5,7 +5,7 @@ import pytest
 from py_trees.common import Status
 
 from perception.types import SUCTION_DOWN, SUCTION_SIDE, SuctionProposal
-from trees.pick import SelectProposal, SuctionPick, approach_axis, overshoot_above_floor
+from trees.pick import SelectProposal, PickWithPrimitives, approach_axis, overshoot_above_floor
 
 
 def prop(x, y, score, primitive=SUCTION_DOWN, normal=(0.0, 0.0, 1.0), z=0.03):
@@ -37,7 +37,7 @@ def test_alternatives_are_tried_in_order_until_one_seals(scripted):
     task, events = scripted(good_spots=[(0.10, 0.0)])
     proposals = [prop(0.0, 0.0, 0.9), prop(0.10, 0.0, 0.8), prop(0.2, 0.0, 0.7)]
     assert run(SelectProposal(), task, proposals=proposals) is Status.SUCCESS
-    status = run(SuctionPick(), task)
+    status = run(PickWithPrimitives(), task)
     assert status is Status.SUCCESS
     pick = read("pick")
     assert np.allclose(pick.proposal.position, (0.10, 0.0, 0.03))
@@ -55,7 +55,7 @@ def test_no_seal_anywhere_fails_with_each_reason(scripted):
     task, events = scripted(good_spots=[], surface_z=lambda x, y: None if x > 0.15 else 0.03)
     proposals = [prop(0.0, 0.0, 0.9), prop(0.2, 0.0, 0.8)]
     run(SelectProposal(), task, proposals=proposals)
-    pick = SuctionPick()
+    pick = PickWithPrimitives()
     assert run(pick, task) is Status.FAILURE
     assert "no seal" in pick.feedback_message and "no contact" in pick.feedback_message
     assert len(task.planner.history) == 2 and not any(h.success for h in task.planner.history)
@@ -66,7 +66,7 @@ def test_unsafe_approach_is_rejected_without_moving(scripted):
     # a side spot at the workspace's edge: the pre-approach would leave the workspace box
     edge = prop(0.98, 0.0, 0.9, SUCTION_SIDE, normal=(1.0, 0.0, 0.0))
     run(SelectProposal(), task, proposals=[edge])
-    pick = SuctionPick()
+    pick = PickWithPrimitives()
     assert run(pick, task) is Status.FAILURE
     assert task.cell.arm.log == []
     assert task.planner.history == []  # no attempt of the primitive...
@@ -80,7 +80,7 @@ def test_guarded_approach_never_aims_into_the_bin_floor(scripted):
     task, _ = scripted(good_spots=[(0.0, 0.0)], surface_z=lambda x, y: 0.005)
     low = prop(0.0, 0.0, 0.9, z=0.005)  # a thin object: a 3 cm overshoot would aim 2.5 cm into the floor
     run(SelectProposal(), task, proposals=[low])
-    assert run(SuctionPick(), task) is Status.SUCCESS
+    assert run(PickWithPrimitives(), task) is Status.SUCCESS
     guarded = [pos for kind, pos in task.cell.arm.log if kind == "guarded_move"]
     descent, approach = guarded  # down to the pre-approach pose 8 cm above, then the approach
     assert descent[2] == pytest.approx(0.085) and approach[2] == pytest.approx(0.002)
@@ -101,7 +101,7 @@ def test_lift_fails_if_the_seal_is_lost(scripted):
     task, _ = scripted(good_spots=[(0.0, 0.0)])
     run(SelectProposal(), task, proposals=[prop(0.0, 0.0, 0.9)])
     task.cell.suction.drop_on_lift = True
-    pick = SuctionPick()
+    pick = PickWithPrimitives()
     assert run(pick, task) is Status.FAILURE
     assert pick.feedback_message.startswith("suction-down lost during lift")
     assert task.cell.suction.calls[-1] == "off"
