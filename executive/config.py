@@ -77,7 +77,12 @@ class PerceptionConfig:
     max_grasp_proposals: int = 30  # parallel-jaw grasps proposed per perception
     grasp_spacing_cells: int = 10  # grasp centres at least this far apart, heightmap cells
     target_weight: float = 0.7  # pick task: share of a proposal's score that depends on looking like a target
-    empty_cells: int = 150  # fewer foreground heightmap cells than this: the source is empty
+    empty_cells: int = 60  # fewer foreground heightmap cells than this: the source is empty (60 cells of 2 mm: 2.4 cm²)
+    finger_margin: float = 0.004  # metres: a grasp's finger footprint is checked this much longer at each end
+    floor_grasp_height: float = 0.008  # metres: a thin object this tall, fingers on the floor beside it (0 = off)
+
+    #: Fields that may be 0 (every other number must be positive).
+    MAY_BE_ZERO = ("lip_margin_px", "finger_margin", "floor_grasp_height")
 
 
 @dataclass
@@ -138,7 +143,7 @@ class _Reader:
         return value
 
     def get(self, table: dict, key: str, prefix: str, kind: type | tuple[type, ...], default: Any = REQUIRED,
-            choices: tuple | None = None, positive: bool = False) -> Any:
+            choices: tuple | None = None, positive: bool = False, non_negative: bool = False) -> Any:
         full = f"{prefix}.{key}" if prefix else key
         if key not in table:
             if default is REQUIRED:
@@ -153,6 +158,8 @@ class _Reader:
             raise self.fail(full, f"expected one of {', '.join(map(repr, choices))}, got {value!r}")
         if positive and not value > 0:
             raise self.fail(full, f"expected a positive number, got {value!r}")
+        if non_negative and not value >= 0:
+            raise self.fail(full, f"expected a number >= 0, got {value!r}")
         return float(value) if kind == float else value
 
     def vector(self, table: dict, key: str, prefix: str, n: int, default: Any = REQUIRED,
@@ -300,7 +307,8 @@ def _settings(r: _Reader, raw: dict, section: str, cls: type) -> Any:
             values[name] = r.get(table, name, section, bool, f.default)
             continue
         kind = float if f.type in (float, "float") else int
-        values[name] = r.get(table, name, section, kind, f.default, positive=True)
+        zero_ok = name in getattr(cls, "MAY_BE_ZERO", ())
+        values[name] = r.get(table, name, section, kind, f.default, positive=not zero_ok, non_negative=zero_ok)
     return cls(**values)
 
 

@@ -54,6 +54,8 @@ FINGER_THICKNESS = 0.036
 GRASP_WIDTHS = (0.03, 0.05, 0.07, 0.09, 0.11)
 #: How far the object must stand above the finger regions (metres).
 MIN_HILL = 0.02
+#: Finger footprints no higher than this (metres) stand on the bin floor (`floor_hill`).
+FLOOR_LEVEL = 0.003
 #: The finger level used for the confidence is rounded up to this step (metres).
 LEVEL_STEP = 0.005
 #: A flush grasp needs the object this close to the wall (metres): nearer than a
@@ -163,7 +165,7 @@ def _rotation(theta: float, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndar
 
 
 def _normal_grasps(g: np.ndarray, c: np.ndarray, theta: float, widths_px: list[int], length: int, thick: int,
-                   min_hill: float) -> tuple[np.ndarray, np.ndarray]:
+                   min_hill: float, floor_hill: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(confidence, opening in cells) on the heightmap grid for jaws closing along theta."""
     shape = g.shape
     to_map, to_canvas, canvas = _rotation(theta, shape)
@@ -178,7 +180,10 @@ def _normal_grasps(g: np.ndarray, c: np.ndarray, theta: float, widths_px: list[i
     for w in widths_px:  # smallest opening first
         x0 = -(w // 2)  # first between-finger column relative to the centre
         F = np.maximum(_shift_cols(D, x0 + w, float(_BIG)), _shift_cols(D, x0 - thick, float(_BIG)))
-        new = (best_w == 0) & (cr >= F + np.float32(min_hill))
+        stands = cr >= F + np.float32(min_hill)
+        if floor_hill is not None:  # both fingers on the floor: a thin object lying flat is enough
+            stands |= (F <= np.float32(FLOOR_LEVEL)) & (cr >= np.float32(floor_hill))
+        new = (best_w == 0) & stands
         best_w[new] = w
         best_f[new] = F[new]
     ys, xs = np.nonzero(best_w)
@@ -258,6 +263,7 @@ def grasp_affordance(
     flush: bool = True,
     flush_band: float = FLUSH_BAND,
     wall_margin: float = 0.0,
+    floor_hill: float | None = None,
 ) -> GraspMap:
     """Dense parallel-jaw and flush grasp confidence over a heightmap (the ARC baseline).
 
@@ -266,7 +272,10 @@ def grasp_affordance(
     smallest first; `finger_width` runs along the jaw, `finger_thickness` across it.
     Flush grasps (`flush`) are looked for along the four edges of the heightmap, taken
     to be the bin walls moved `wall_margin` inwards, for objects within `flush_band`
-    of a wall. See the module docstring for the exact rules.
+    of a wall. See the module docstring for the exact rules. With `floor_hill`, a grasp
+    whose finger footprints are both on the floor (no higher than `FLOOR_LEVEL`) needs
+    the object to stand only `floor_hill` high instead of `min_hill` above them: thin
+    objects lying flat (a pencil, a card case), which the finger tips reach down beside.
     """
     hm = _check_heightmap(heightmap)
     res = float(hm.resolution)
@@ -280,6 +289,8 @@ def grasp_affordance(
                     ("min_hill", min_hill), ("flush_band", flush_band)):
         if not (np.isfinite(v) and v > 0):
             raise PerceptionInputError(f"{name}: expected a positive length in metres, got {v}")
+    if floor_hill is not None and not (np.isfinite(floor_hill) and floor_hill > FLOOR_LEVEL):
+        raise PerceptionInputError(f"floor_hill: expected a height above {FLOOR_LEVEL} m, got {floor_hill}")
     if not (np.isfinite(wall_margin) and wall_margin >= 0):
         raise PerceptionInputError(f"wall_margin: expected a non-negative length in metres, got {wall_margin}")
     length = _cells(finger_width, res, "finger_width")
@@ -295,7 +306,7 @@ def grasp_affordance(
     conf = np.zeros((N_ROTATIONS, R_, C_), np.float32)
     width = np.zeros((N_ROTATIONS, R_, C_), np.float32)
     for r in range(half):
-        cm, wm = _normal_grasps(g, c, float(angles[r]), widths_px, length, thick, float(min_hill))
+        cm, wm = _normal_grasps(g, c, float(angles[r]), widths_px, length, thick, float(min_hill), floor_hill)
         conf[r], width[r] = cm, wm * np.float32(res)
     conf[half:], width[half:] = conf[:half], width[:half]
 

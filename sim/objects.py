@@ -38,6 +38,11 @@ PALETTE: tuple[tuple[str, tuple[float, float, float]], ...] = (
 )
 
 RANDOM_URDF_COUNT = 1000
+#: random_urdfs meshes no cell could pick or a catalog photograph: 168 has no usable vertices
+#: (NaN), 295, 297, 602 and 824 are paper-thin chips under 2 cm (at scale 1: smallest side
+#: under 4 mm, largest under 3 cm). `mesh_extent` measures them; a test checks this list.
+URDF_MESH_SCALE = 0.015  # the meshScale every random_urdfs URDF gives its mesh
+UNUSABLE_URDFS = frozenset({168, 295, 297, 602, 824})
 
 
 @dataclass(frozen=True)
@@ -71,6 +76,7 @@ def default_object_set(seed: int, count: int = 10, porous_fraction: float = 0.1,
     rng = np.random.default_rng(seed)
     indices = rng.choice(RANDOM_URDF_COUNT, size=count, replace=False)
     colors = rng.permutation(len(PALETTE))
+    indices = _replace_unusable(indices, seed)
     lo, hi = mass_range
     slots = np.linspace(lo, hi, max(count, 1))
     masses = rng.permutation(slots)[:count] if count else []
@@ -90,6 +96,33 @@ def default_object_set(seed: int, count: int = 10, porous_fraction: float = 0.1,
             porous=i in porous, known=i in known,
         ))
     return specs
+
+
+def _replace_unusable(indices: np.ndarray, seed: int) -> np.ndarray:
+    """Swap unusable meshes for others, drawn from a generator of their own, so that every
+    other draw of the scene (colours, masses, materials) stays what the seed always gave."""
+    bad = [i for i, idx in enumerate(indices) if int(idx) in UNUSABLE_URDFS]
+    if not bad:
+        return indices
+    out = indices.copy()
+    spare = np.random.default_rng([seed, 1]).permutation(RANDOM_URDF_COUNT)
+    taken = set(int(v) for v in indices)
+    fresh = (int(v) for v in spare if int(v) not in taken and int(v) not in UNUSABLE_URDFS)
+    for i in bad:
+        out[i] = next(fresh)
+    return out
+
+
+def mesh_extent(index: int) -> np.ndarray:
+    """Sorted side lengths (metres, at scale 1) of a random_urdfs mesh's bounding box; NaN
+    where the mesh has no finite vertex."""
+    path = data_path("random_urdfs", f"{index:03d}", f"{index:03d}.obj")
+    with open(path) as f:
+        verts = np.array([[float(v) for v in line.split()[1:4]] for line in f if line.startswith("v ")])
+    finite = verts[np.isfinite(verts).all(axis=1)] if verts.size else verts
+    if finite.size == 0:
+        return np.full(3, np.nan)
+    return np.sort((finite.max(axis=0) - finite.min(axis=0)) * URDF_MESH_SCALE)
 
 
 # -- known / novel pools (the data sets' held-out split) -------------------------------

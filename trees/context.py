@@ -75,7 +75,9 @@ class PerceptionSettings:
     max_grasp_proposals: int = 30
     grasp_spacing_cells: int = 10  # grasp centres at least this far apart on the heightmap
     target_weight: float = 0.7  # pick task: share of a proposal's score that depends on looking like a target
-    empty_cells: int = 150
+    empty_cells: int = 60
+    finger_margin: float = 0.004  # see executive.config.PerceptionConfig
+    floor_grasp_height: float = 0.008  # 0: thin objects need the usual 2 cm hill too
 
 
 @dataclass
@@ -96,6 +98,7 @@ class MotionSettings:
     finger_thickness: float = 0.012  # across the jaw: what a flush grasp slides along the wall
     finger_floor_clearance: float = 0.004  # finger tips stop this far above the bin floor
     flush_clearance: float = 0.001  # flush grasp: wall-side finger this far off the wall
+    disturbance_radius: float = 0.08  # a failed grasp may have pushed what lies this close to its centre
 
 
 @dataclass

@@ -9,7 +9,7 @@ from py_trees.common import Status
 
 from hal.types import RGBDFrame
 from perception.geometry import backproject, transform_points
-from perception.grasp import flush_sweep_clear, grasp_affordance, grasp_proposals
+from perception.grasp import FINGER_WIDTH, flush_sweep_clear, grasp_affordance, grasp_proposals
 from perception.heightmap import fuse_heightmap
 from perception.suction import suction_affordance, suction_proposals
 from perception.suction_quality import seal_quality
@@ -21,6 +21,7 @@ from trees.tools import can_grasp
 
 FLOOR_MARGIN = 0.006  # metres above the bin floor that count as an object
 WALL_MARGIN = 0.01  # metres inside the walls
+DOUBTFUL_SCORE = 0.5  # flush grasps the sweep or slot check refused, when nothing else is left, score this much
 FLUSH_SLOT = 0.003  # a flush grasp's finger (1.2 cm + clearance) needs the first cells past the wall margin free
 
 
@@ -106,7 +107,8 @@ class ProposeSuction(TaskBehaviour):
         bounds = location_bounds(loc.center, loc.size, loc.wall_height)
         inner = location_bounds(loc.center, loc.size, loc.wall_height, margin=WALL_MARGIN)
         views = [frame_to_view(f) for f in self.bb.frames]
-        heightmap = fuse_heightmap(views, None, bounds, resolution=settings.heightmap_resolution)
+        heightmap = fuse_heightmap(views, None, bounds, resolution=settings.heightmap_resolution,
+                                   floor_margin=FLOOR_MARGIN)  # flat objects too: a 1 cm thick one is still there
         self.bb.heightmap = heightmap
         occupied = occupied_cells(heightmap, WALL_MARGIN)
         if occupied < settings.empty_cells:
@@ -134,7 +136,7 @@ class ProposeSuction(TaskBehaviour):
         self.bb.source_empty = False
         self.bb.proposals = proposals
         self.feedback_message = f"{len(proposals)} suction proposals, {occupied} occupied cells"
-        return Status.SUCCESS if proposals else Status.FAILURE
+        return Status.SUCCESS  # none for the cup can still leave grasps (a thin stick); SelectProposal decides
 
 
 class ProposeGrasps(TaskBehaviour):
@@ -152,17 +154,30 @@ class ProposeGrasps(TaskBehaviour):
         if not can_grasp(cell):
             self.feedback_message = "no jaws in this cell"
             return Status.SUCCESS
-        # the bin's inner wall faces show at the heightmap's edges: the walls, for the grasps, start inside them
-        gmap = grasp_affordance(self.bb.heightmap, wall_margin=WALL_MARGIN)
+        # the bin's inner wall faces show at the heightmap's edges: the walls, for the grasps, start inside them.
+        # The fingers' footprint is checked longer than the fingers: a finger's end lands on what the cameras
+        # barely resolve (thin rims and legs) or on cells the rotated footprint cuts off.
+        finger = FINGER_WIDTH + 2 * settings.finger_margin
+        floor_hill = settings.floor_grasp_height or None  # thin objects lying flat: fingers down to the floor
+        gmap = grasp_affordance(self.bb.heightmap, wall_margin=WALL_MARGIN, finger_width=finger,
+                                floor_hill=floor_hill)
         grasps = grasp_proposals(gmap, max_proposals=settings.max_grasp_proposals,
                                  min_distance_px=settings.grasp_spacing_cells)
         # a flush grasp closes from the full opening: not where that sweeps a neighbour in
         motion = self.task.motion
-        grasps = flush_sweep_clear(self.bb.heightmap, grasps, motion.max_opening, wall_margin=WALL_MARGIN,
-                                   slot=FLUSH_SLOT)
-        proposals = sorted(list(self.bb.proposals) + grasps, key=lambda p: -p.score)
-        self.bb.proposals = proposals
-        self.feedback_message = f"{len(grasps)} grasp proposals"
+        clear = flush_sweep_clear(self.bb.heightmap, grasps, motion.max_opening, wall_margin=WALL_MARGIN,
+                                  slot=FLUSH_SLOT, finger_width=finger)
+        proposals = list(self.bb.proposals) + clear
+        doubtful = [g for g in grasps if not any(g is c for c in clear)]
+        planner = self.task.planner
+        last_resort = bool(doubtful) and all(planner.suppressed(p) for p in proposals)
+        if last_resort:
+            # everything else has failed here (a porous object leaning on a wall): a flush grasp whose
+            # finger may find no slot is better than giving the object up
+            proposals += [dataclasses.replace(g, score=g.score * DOUBTFUL_SCORE) for g in doubtful]
+        self.bb.proposals = sorted(proposals, key=lambda p: -p.score)
+        self.feedback_message = (f"{len(clear)} grasp proposals"
+                                 + (f", {len(doubtful)} doubtful flush grasps as a last resort" if last_resort else ""))
         return Status.SUCCESS
 
 

@@ -63,6 +63,10 @@ class PickWithPrimitives(TaskBehaviour):
     refuse is rejected without moving, and one whose guarded descent to the
     pre-approach pose meets something is abandoned there: the planner suppresses both,
     but neither is an attempt of its primitive (the trace has them as `rejected`).
+    The batch rests on one capture, so what a failed attempt may have moved is not
+    tried on it: after an object was lifted and came back down (slipped, put back) the
+    batch ends, and after a failed grasp the alternatives within `disturbance_radius`
+    of it wait for the next capture (the fingers push what they land on or sweep).
     """
 
     READS = ("decision", "source_grams_before")
@@ -73,9 +77,13 @@ class PickWithPrimitives(TaskBehaviour):
         cell, motion = self.task.cell, self.task.motion
         place = Place.of(cell, self.source())
         reasons = []
+        disturbed: list[np.ndarray] = []  # where failed grasps may have pushed things since the capture
         for proposal in self.bb.decision.alternatives:
             if reasons and self.task.planner.suppressed(proposal):
                 continue  # what just failed rules this one out too (a leak nearby)
+            if self._near(proposal, disturbed):
+                reasons.append(f"{proposal.primitive} left for a new capture (a failed grasp nearby)")
+                continue
             primitive = PRIMITIVES[proposal.primitive]
             refused = self._refused(primitive, proposal, place)
             if refused:
@@ -102,8 +110,18 @@ class PickWithPrimitives(TaskBehaviour):
                 self.feedback_message = line
                 return Status.SUCCESS
             reasons.append(line)
+            if pick is not None:  # something was lifted and came back down: the capture is out of date
+                break
+            if primitive.tool == GRIPPER_TOOL:  # closing fingers push what they touch
+                disturbed.append(np.asarray(proposal.position, dtype=float)[:2])
         self.feedback_message = "; ".join(reasons) or "no alternatives"
         return Status.FAILURE
+
+    def _near(self, proposal, disturbed: list[np.ndarray]) -> bool:
+        """Within reach of a failed grasp of this batch (its fingers may have moved things there)."""
+        xy = np.asarray(proposal.position, dtype=float)[:2]
+        radius = self.task.motion.disturbance_radius
+        return any(float(np.linalg.norm(xy - d)) < radius for d in disturbed)
 
     def _two_or_more(self) -> bool:
         """The source scale lost more than any one item it holds weighs."""

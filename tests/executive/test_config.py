@@ -96,6 +96,17 @@ def test_planner_heuristics_are_configurable_and_checked(tmp_path):
         load_deployment(write(tmp_path, edit("alternatives = 3", "alternatives = 2.5")))
 
 
+def test_perception_margins_may_be_zero_other_settings_must_be_positive(tmp_path):
+    zero = "\n[perception]\nfinger_margin = 0.0\nlip_margin_px = 0\nfloor_grasp_height = 0.0\n"
+    dep = load_deployment(write(tmp_path, SIM + zero))
+    assert (dep.perception.finger_margin, dep.perception.lip_margin_px, dep.perception.floor_grasp_height) == (0, 0, 0)
+    assert load_deployment(write(tmp_path, SIM)).perception.finger_margin == 0.004
+    with pytest.raises(ConfigError, match=r"perception.finger_margin: expected a number >= 0, got -0.001"):
+        load_deployment(write(tmp_path, SIM + "\n[perception]\nfinger_margin = -0.001\n"))
+    with pytest.raises(ConfigError, match=r"perception.empty_cells: expected a positive number, got 0"):
+        load_deployment(write(tmp_path, SIM + "\n[perception]\nempty_cells = 0\n"))
+
+
 def test_faults_are_declared_per_device_and_checked(tmp_path):
     faults = ('\n[[faults]]\ndevice = "tote_cam_0"\noperation = "capture"\nerror = "disconnected"\nevery = 10\n'
               '\n[[faults]]\ndevice = "arm"\noperation = "guarded_move"\nerror = "fault"\nat = [3]\n')

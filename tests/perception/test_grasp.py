@@ -110,6 +110,32 @@ def test_objects_lower_than_two_centimetres_are_not_grasped():
     assert grasp_affordance(heightmap(h), min_hill=0.01).confidence.any()
 
 
+def test_a_thin_object_lying_flat_is_grasped_with_the_fingers_on_the_floor():
+    stick = bar(0.0, 0.07, 0.012, 0.011)  # a pencil: 7 cm long, 1.2 cm wide, 1.1 cm tall, along x
+    assert not grasp_affordance(heightmap(stick)).confidence.any()
+    gm = grasp_affordance(heightmap(stick), floor_hill=0.008)
+    best = grasp_proposals(gm, 1)[0]
+    assert best.primitive == GRASP_DOWN and best.width == pytest.approx(0.03)
+    assert math.isclose(math.sin(best.angle), 1.0, abs_tol=1e-6)  # across the stick
+    assert gm.width[4, 75, 100] == pytest.approx(0.03)
+    # only with both fingers on the floor: a 1.5 cm neighbour under the 3 cm grasp's finger rules it out
+    stick[np.abs(np.arange(ROWS) - 75 - 14) < 6, 70:130] = 0.015
+    crowded = grasp_affordance(heightmap(stick), floor_hill=0.008)
+    assert crowded.width[4, 75, 100] != pytest.approx(0.03)
+    with pytest.raises(PerceptionInputError, match="floor_hill"):
+        grasp_affordance(heightmap(stick), floor_hill=0.001)
+
+
+def test_longer_finger_footprints_keep_clear_of_a_neighbour_just_past_the_finger_ends():
+    h = floor()
+    h[65:85, 90:110] = 0.05  # a 4 x 4 cm box, centre (col 99.5, row 74.5)
+    h[90:93, 112:126] = 0.05  # a rim just past the 6 cm finger's end, beside the box
+    exact = grasp_affordance(heightmap(h))
+    longer = grasp_affordance(heightmap(h), finger_width=0.068)
+    assert exact.width[0, 74, 99] == pytest.approx(0.05)  # the finger ends short of the rim
+    assert longer.width[0, 74, 99] != pytest.approx(0.05)  # 4 mm longer at each end, it would touch it
+
+
 def test_a_tall_neighbour_under_a_finger_blocks_the_grasp():
     h = floor()
     h[50:100, 90:110] = 0.05

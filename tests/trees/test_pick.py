@@ -4,7 +4,11 @@ import py_trees
 import pytest
 from py_trees.common import Status
 
-from perception.types import SUCTION_DOWN, SUCTION_SIDE, SuctionProposal
+from executive.config import PlannerConfig
+from hal.cell import Cell
+from hal.interfaces import ParallelGripper
+from hal.types import GripperReading
+from perception.types import GRASP_DOWN, SUCTION_DOWN, SUCTION_SIDE, GraspProposal, SuctionProposal
 from trees.pick import SelectProposal, PickWithPrimitives, approach_axis, overshoot_above_floor
 
 
@@ -129,3 +133,74 @@ def test_a_new_task_starts_with_a_clean_blackboard():
     clear_task_blackboard()
     assert "/task/source_empty" not in py_trees.blackboard.Blackboard.storage
     assert py_trees.blackboard.Blackboard.get("/other/keep") == 1
+
+
+# -- a batch rests on one capture -----------------------------------------------------
+class ClosesOnNothing(ParallelGripper):
+    """Jaws whose every grasp closes on nothing (the object was not where the capture saw it)."""
+
+    def __init__(self):
+        super().__init__("gripper")
+        self.closes = 0
+
+    def _open(self, width):
+        return GripperReading(0.11 if width is None else width, False, 0.0)
+
+    def _close_jaws(self, force):
+        self.closes += 1
+        return GripperReading(0.0, False, 0.0)
+
+    def _reading(self):
+        return GripperReading(0.0, False, 0.0)
+
+
+def grasp(x, y, score):
+    return GraspProposal(np.array([x, y, 0.05]), 0.0, 0.05, GRASP_DOWN, score, (0, 0), 0)
+
+
+def test_alternatives_a_failed_grasp_may_have_disturbed_wait_for_a_new_capture(scripted):
+    task, events = scripted(good_spots=[(0.05, 0.0), (0.2, 0.0)])
+    cell = task.cell
+    two_tools = type("TwoToolArm", (type(cell.arm),), {"_tools": lambda self: ("suction", "gripper")})
+    arm = two_tools(lambda x, y: 0.03)
+    jaws = ClosesOnNothing()
+    suction = type(cell.suction)(arm, [(0.05, 0.0), (0.2, 0.0)])
+    cell = Cell({"arm": arm, "suction": suction, "gripper": jaws}, cell.locations, cell.recognition)
+    cell.start()
+    task.cell = cell
+    # a grasp that fails, a suction spot 5 cm from it (within reach of the fingers), one 20 cm away
+    proposals = [grasp(0.0, 0.0, 0.9), prop(0.05, 0.0, 0.8), prop(0.2, 0.0, 0.7)]
+    task.planner.config = PlannerConfig(grasp_gamma_early=1.0, alternative_spacing=0.03)
+    run(SelectProposal(), task, proposals=proposals)
+    assert [p.primitive for p in read("decision").alternatives] == [GRASP_DOWN, SUCTION_DOWN, SUCTION_DOWN]
+    pick = PickWithPrimitives()
+    assert run(pick, task) is Status.SUCCESS
+    attempts = [(d["primitive"], d["reason"], d["position"][0]) for k, d in events if k == "attempt"]
+    assert attempts == [(GRASP_DOWN, "closed on nothing", 0.0), (SUCTION_DOWN, "sealed", 0.2)]
+    assert jaws.closes == 1
+    # the one left for later is not suppressed: the next capture may offer it again
+    assert not task.planner.suppressed(proposals[1])
+
+
+def test_flush_grasps_the_slot_check_refused_come_back_only_when_nothing_else_is_left(scripted):
+    from perception.types import FLUSH_GRASP, Bounds, Heightmap
+    from trees.perceive import DOUBTFUL_SCORE, ProposeGrasps
+
+    task, _ = scripted()
+    two_tools = type("TwoToolArm", (type(task.cell.arm),), {"_tools": lambda self: ("suction", "gripper")})
+    task.cell = Cell({"arm": two_tools(), "gripper": ClosesOnNothing()}, task.cell.locations,
+                     task.cell.recognition)
+    task.cell.start()
+    h = np.zeros((200, 300), np.float32)
+    h[80:110, 286:300] = 0.06  # leaning on the +x wall: no slot for the wall-side finger
+    hm = Heightmap(np.zeros((200, 300, 3), np.uint8), h, h > 0, np.ones(h.shape, bool), np.zeros(h.shape, bool),
+                   Bounds((-0.3, 0.3), (-0.2, 0.2), (0.0, 0.12)), 0.002)
+    elsewhere = prop(-0.2, 0.1, 0.5)
+    behaviour = ProposeGrasps()
+    assert run(behaviour, task, heightmap=hm, proposals=[elsewhere]) is Status.SUCCESS
+    assert read("proposals") == [elsewhere]  # a suction spot is left: the doubtful grasps stay out
+    task.planner.record(elsewhere, False, "no seal")  # ...now it has failed
+    assert run(ProposeGrasps(), task, heightmap=hm, proposals=[elsewhere]) is Status.SUCCESS
+    flush = [p for p in read("proposals") if p.primitive == FLUSH_GRASP]
+    assert flush and all(p.position[0] > 0.25 for p in flush)
+    assert max(p.score for p in flush) <= DOUBTFUL_SCORE
