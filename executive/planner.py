@@ -13,7 +13,9 @@ each configurable in `[planner]`, all time from the injected clock:
   and the vacuum rose, but not to a seal: a porous or perforated surface), suction
   proposals within `leak_suppression_radius` (6 cm: about an object) score 0. This
   last rule is pickfirst's, not the paper's: one object's material does not change
-  from one spot to the next;
+  from one spot to the next; for the same reason, suction proposals on a surface of the
+  colour a leak was seen on have their score scaled by `leaky_look_factor` (0.2) for the
+  rest of the task (`note_leak` / `leak_factor`: the tree looks the colours up);
 - speed picking: the tree gets up to `alternatives` proposals at least
   `alternative_spacing` (3 cm) apart, to try in quick succession.
 
@@ -28,6 +30,7 @@ import numpy as np
 
 from executive.clock import Clock
 from executive.config import PlannerConfig
+from perception.surface_colour import same_colour
 
 GRASP_PRIMITIVES = ("grasp-down", "flush-grasp")
 SUCTION_PRIMITIVES = ("suction-down", "suction-side")
@@ -65,6 +68,7 @@ class Planner:
         self.started_at = clock.now()
         self.history: list[Attempt] = []  # physical attempts, successes and failures
         self.rejected: list[Attempt] = []  # proposals refused without moving (unsafe approach)
+        self.leaky_colours: list[np.ndarray] = []  # Lab colours of surfaces a suction attempt leaked on
         self._placements: dict[str, int] = {}
 
     # -- picking --------------------------------------------------------------------
@@ -151,6 +155,18 @@ class Planner:
     def _attempt(self, proposal: Any, success: bool, reason: str) -> Attempt:
         return Attempt(self.clock.now(), proposal.primitive,
                        tuple(float(v) for v in proposal.position), success, reason)  # type: ignore[arg-type]
+
+    # -- what leaked ---------------------------------------------------------------------
+    def note_leak(self, colour: np.ndarray) -> None:
+        """A suction attempt leaked on a surface of this colour (perception.surface_colour.patch_colour)."""
+        self.leaky_colours.append(np.asarray(colour, dtype=float))
+
+    def leak_factor(self, colour: np.ndarray) -> float:
+        """The score factor of a suction spot of this colour: `leaky_look_factor` if it looks
+        like a surface that leaked, else 1."""
+        if any(same_colour(colour, c) for c in self.leaky_colours):
+            return self.config.leaky_look_factor
+        return 1.0
 
     # -- placing --------------------------------------------------------------------
     def choose_bin(self, storage: Sequence[str]) -> str:

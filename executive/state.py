@@ -111,5 +111,12 @@ class StateTracker:
         self.discrepancies.extend(found)
         return found
 
+    def expected_kg(self, location: str) -> float | None:
+        """What a tared scale under `location` should read, kg (None if an item's mass is unknown)."""
+        items = self._location(location)
+        if any(i not in self.masses for i in items):
+            return None
+        return float(sum(self.masses[i] for i in items))
+
     def snapshot(self) -> dict[str, list[str]]:
         return {loc: sorted(items) for loc, items in self.contents.items()}

@@ -31,7 +31,7 @@ class JawReading:
 
 class JawGripper:
     def __init__(self, client: int, time_step: float, max_width: float = 0.11, finger_force: float = 100.0,
-                 palm_force: float = 800.0, friction: float = 1.0,
+                 palm_force: float = 800.0, friction: float = 1.0, pad_spin_friction: float = 0.01,
                  start: tuple[float, float, float] = (0.6, 0.3, 0.6)) -> None:
         self.client = client
         self.time_step = time_step
@@ -62,6 +62,8 @@ class JawGripper:
         )
         for link in (-1, 0, 1):
             p.changeDynamics(self.body, link, lateralFriction=friction, physicsClientId=client)
+        for link in (0, 1):  # pads, not points: a pinched object resists pivoting about the squeeze axis
+            p.changeDynamics(self.body, link, spinningFriction=pad_spin_friction, physicsClientId=client)
         for j in (0, 1):
             p.changeDynamics(self.body, j, jointLowerLimit=0.0, jointUpperLimit=max_width / 2 + fy / 2,
                              physicsClientId=client)

@@ -53,6 +53,7 @@ class SimWorld:
         p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=self.client)
         self.steps = 0
         self.static_bodies: list[int] = []
+        self.bin_bodies: dict[str, list[int]] = {}  # each bin's floor and walls
         self._build_floor()
         for spec in layout.bins:
             self._build_bin(spec)
@@ -103,6 +104,7 @@ class SimWorld:
             body = p.createMultiBody(0, col, vis, basePosition=[cx + off[0], cy + off[1], cz + off[2]],
                                      physicsClientId=self.client)
             self.static_bodies.append(body)
+            self.bin_bodies.setdefault(spec.name, []).append(body)
 
     def _spawn(self, specs: list[ObjectSpec], bin_spec: BinSpec, settle_steps: int) -> None:
         cx, cy, cz = bin_spec.center
@@ -230,10 +232,23 @@ class SimWorld:
         return np.asarray(p.getBasePositionAndOrientation(self.body_of(name), physicsClientId=self.client)[0])
 
     def contents(self, bin_name: str) -> list[str]:
-        """Objects resting in a bin now (the held object is in no bin)."""
+        """Objects resting in a bin now: inside its walls and borne by it, on its floor or walls
+        or on objects that are (what a scale under it weighs). The held object, and one
+        hanging from the opened jaws above the bin, are in no bin."""
         spec = self.layout.bin(bin_name)
         held = set(self.held_bodies())
-        return sorted(n for n, o in self.objects.items() if o.body not in held and spec.contains(self.position(n)))
+        inside = {o.body: n for n, o in self.objects.items() if o.body not in held and spec.contains(self.position(n))}
+        resting: set[int] = set()
+        frontier = set(self.bin_bodies.get(bin_name, ()))
+        while frontier:  # outwards from the bin through touching objects
+            reached = set()
+            for body in frontier:
+                for c in p.getContactPoints(bodyA=body, physicsClientId=self.client):
+                    if c[2] in inside and c[2] not in resting:
+                        resting.add(c[2])
+                        reached.add(c[2])
+            frontier = reached
+        return sorted(inside[b] for b in resting)
 
     def held_object(self) -> str | None:
         held = self.held_bodies()

@@ -14,6 +14,7 @@ import numpy as np
 from py_trees.common import Status
 
 from trees.base import TaskBehaviour
+from trees.motion import above
 from trees.tools import carry_over, holding, lower_and_release, stop_holding
 
 BACK_IN_SOURCE_G = 20.0  # the source weighs within this of its reading before the pick
@@ -23,16 +24,20 @@ BY_WEIGHT_KG = 0.008  # a dropped object is named by weight only when one candid
 def report_drop(behaviour: TaskBehaviour, name: str | None = None, where: str | None = None,
                 name_by_weight: bool = True) -> str:
     """The tool lost its object: release the tool, say where the source scale puts it, tell
-    the tracker; returns the feedback line.
+    the tracker; returns the feedback line. The arm goes home first: the next capture needs
+    it there, and by then what fell has come to rest where a scale can weigh it.
 
     Back in the source (its scale is back at its reading before the pick): the source is
     touched. Not back: it is in no location of the cell, and the item (`name`, or, when
     not given and `name_by_weight`, the one candidate whose weight matches what the
-    source lost) leaves the source in the tracker.
+    source lost) moves to the location whose scale gained its weight, or, when no scale
+    did, leaves the source in the tracker (it fell outside every bin).
     """
     task = behaviour.task
     cell = task.cell
     stop_holding(cell)
+    cell.arm.move_to(above(cell.arm.pose().xyz, task.motion.safe_z))
+    cell.arm.home()  # out of the way, and by then what fell has landed on a scale
     source = behaviour.source()
     scale, before = cell.scale_of(source), behaviour.read("source_grams_before")
     back, by_weight = None, False
@@ -42,16 +47,42 @@ def report_drop(behaviour: TaskBehaviour, name: str | None = None, where: str | 
         if not back and name is None and name_by_weight:
             name, by_weight = _by_weight(behaviour, lost_kg), True
     state = task.state
+    landed = None
     if state is not None:
         state.touch(source, task.clock.now())
-        if back is False and name is not None and state.where(name) == source:  # it left for no location
-            state.remove(source, name, task.clock.now())
-    task.emit("dropped", back_in_source=back, name=name, **({"where": where} if where else {}))
+        if back is False and name is not None and state.where(name) == source:
+            landed = _landed_in(behaviour, name)
+            if landed is not None:  # another bin's scale gained its weight: it fell in there
+                state.move(name, source, landed, task.clock.now())
+            else:  # it left for no location
+                state.remove(source, name, task.clock.now())
+    extra = {"where": where} if where else {}
+    if landed is not None:
+        extra["landed_in"] = landed
+    task.emit("dropped", back_in_source=back, name=name, **extra)
+    if landed is not None:
+        return f"{name} dropped {where or 'in transfer'}, into {landed} (by its scale)"
     if where:
         return f"{name or 'the object'} dropped {where}"
     told = {True: "it fell back into the source", False: "it is not back in the source",
             None: "no scale says where"}[back]
     return f"object dropped in transfer: {told}" + (f" ({name}, by weight)" if name and by_weight else "")
+
+
+def _landed_in(behaviour: TaskBehaviour, name: str) -> str | None:
+    """The other location whose scale reads `name`'s weight more than the tracker expects there."""
+    task = behaviour.task
+    mass = task.state.masses.get(name)
+    if mass is None:
+        return None
+    for loc in task.cell.locations:
+        scale = task.cell.scale_of(loc)
+        expected = task.state.expected_kg(loc) if loc != behaviour.source() else None
+        if scale is None or expected is None:
+            continue
+        if abs(scale.reading().grams / 1000.0 - expected - mass) <= BY_WEIGHT_KG:
+            return loc
+    return None
 
 
 def _by_weight(behaviour: TaskBehaviour, lost_kg: float) -> str | None:

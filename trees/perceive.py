@@ -13,6 +13,7 @@ from perception.grasp import FINGER_WIDTH, flush_sweep_clear, grasp_affordance, 
 from perception.heightmap import fuse_heightmap
 from perception.suction import suction_affordance, suction_proposals
 from perception.suction_quality import seal_quality
+from perception.surface_colour import patch_colour
 from perception.target_prior import target_histogram, target_likelihood
 from perception.types import Bounds, CameraView, GraspProposal
 from trees.base import TaskBehaviour
@@ -131,12 +132,22 @@ class ProposeSuction(TaskBehaviour):
                 # would the cup really seal there? lip ring, approach corridor, torque, from the depth
                 others = [v for j, v in enumerate(views) if j != i]
                 found = seal_quality(view, found, objects, context_views=others, keep_rejected=True)
-            proposals.extend(found)
+            proposals.extend(self._doubt_leaky_looks(view, found))
         proposals.sort(key=lambda p: -p.score)
         self.bb.source_empty = False
         self.bb.proposals = proposals
         self.feedback_message = f"{len(proposals)} suction proposals, {occupied} occupied cells"
         return Status.SUCCESS  # none for the cup can still leave grasps (a thin stick); SelectProposal decides
+
+
+    def _doubt_leaky_looks(self, view: CameraView, found: list) -> list:
+        """Scale down spots that look like a surface a suction attempt leaked on (the planner remembers)."""
+        planner = self.task.planner
+        out = []
+        for prop in found:
+            factor = planner.leak_factor(patch_colour(view.color, prop.pixel))
+            out.append(prop if factor == 1.0 else dataclasses.replace(prop, score=float(prop.score) * factor))
+        return out
 
 
 class ProposeGrasps(TaskBehaviour):

@@ -11,7 +11,8 @@ from hal.errors import SafetyViolation
 from hal.types import Pose
 from trees.base import TaskBehaviour
 from trees.motion import above, pose_along
-from trees.primitives import PRIMITIVES, Outcome, Place, overshoot_above_floor, suction_axis
+from perception.surface_colour import patch_colour
+from trees.primitives import LEAK, PRIMITIVES, Outcome, Place, overshoot_above_floor, suction_axis
 from trees.tools import GRIPPER_TOOL, holding, lower_and_release, stop_holding
 
 __all__ = ["Pick", "SelectProposal", "PickWithPrimitives", "lift", "approach_axis", "overshoot_above_floor"]
@@ -69,7 +70,7 @@ class PickWithPrimitives(TaskBehaviour):
     of it wait for the next capture (the fingers push what they land on or sweep).
     """
 
-    READS = ("decision", "source_grams_before")
+    READS = ("decision", "source_grams_before", "frames")
     WRITES = ("pick",)
     HEAVIER_THAN_ANY_KG = 0.02  # the source lost this much more than its heaviest item: two objects
 
@@ -104,6 +105,8 @@ class PickWithPrimitives(TaskBehaviour):
                 elif self._two_or_more():  # weighed before leaving the bin: back in at once
                     lower_and_release(cell, np.asarray(pick.contact.xyz, dtype=float), motion)
                     outcome = Outcome(False, "double pick", None, outcome.axis, outcome.reading)
+            if outcome.reason == LEAK:
+                self._remember_leak(proposal)
             line = self._attempt(proposal, outcome)
             if outcome.success:
                 self.bb.pick = pick
@@ -116,6 +119,13 @@ class PickWithPrimitives(TaskBehaviour):
                 disturbed.append(np.asarray(proposal.position, dtype=float)[:2])
         self.feedback_message = "; ".join(reasons) or "no alternatives"
         return Status.FAILURE
+
+    def _remember_leak(self, proposal) -> None:
+        """Tell the planner the colour of the surface that leaked (from the view the spot is in)."""
+        frames = self.read("frames")
+        view = getattr(proposal, "view", -1)
+        if frames and 0 <= view < len(frames):
+            self.task.planner.note_leak(patch_colour(frames[view].color, proposal.pixel))
 
     def _near(self, proposal, disturbed: list[np.ndarray]) -> bool:
         """Within reach of a failed grasp of this batch (its fingers may have moved things there)."""

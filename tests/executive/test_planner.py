@@ -61,6 +61,17 @@ def test_a_leak_suppresses_suction_over_about_an_object_but_not_grasps():
     assert pl2.decide([same_object]).alternatives == [same_object]
 
 
+def test_suction_spots_the_colour_of_a_leaked_surface_are_doubted_for_the_rest_of_the_task():
+    from perception.surface_colour import patch_colour
+    planner = Planner(PlannerConfig(leaky_look_factor=0.25), ManualClock())
+    orange = patch_colour(np.full((5, 5, 3), (242, 140, 13), np.uint8), (2, 2))
+    shade = patch_colour(np.full((5, 5, 3), (150, 87, 8), np.uint8), (2, 2))
+    blue = patch_colour(np.full((5, 5, 3), (26, 64, 217), np.uint8), (2, 2))
+    assert planner.leak_factor(orange) == 1.0
+    planner.note_leak(orange)
+    assert planner.leak_factor(shade) == 0.25 and planner.leak_factor(blue) == 1.0
+
+
 def test_a_success_suppresses_nothing():
     pl = planner()
     pl.record(Prop((0.0, 0.0, 0.0), 0.9), True)

@@ -101,3 +101,20 @@ def test_product_images_are_another_domain():
         corner = im[:8, :8].reshape(-1, 3)
         assert corner.std(axis=0).max() < 2.0  # a plain background
         assert (np.abs(im.astype(int) - corner.mean(axis=0)).sum(axis=2) > 40).sum() > 50  # the object
+
+
+def test_what_a_bin_holds_is_what_rests_on_it_not_what_hangs_above_it():
+    w = SimWorld(default_layout(), [], seed=1)
+    try:
+        block = default_object_set(1, 4)[1]
+        w.add_object(block, (0.0, 0.5, 0.3), settle_steps=0)  # above bin-a, inside its walls' box, in the air
+        w.step(1)
+        assert w.contents("bin-a") == [] and w.bin_mass("bin-a")[0] == 0.0
+        w.step(480)  # two seconds: it has fallen onto the floor
+        assert w.contents("bin-a") == [block.name]
+        other = default_object_set(1, 4)[2]
+        w.add_object(other, (0.0, 0.5, 0.25), settle_steps=480)  # onto the first: borne by the bin through it
+        assert sorted(w.contents("bin-a")) == sorted([block.name, other.name])
+        assert w.bin_mass("bin-a")[0] == pytest.approx(block.mass + other.mass)
+    finally:
+        w.close()

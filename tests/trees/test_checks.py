@@ -64,6 +64,24 @@ def test_a_drop_elsewhere_says_so_and_names_the_object_by_weight(cell_with_scale
     assert task2.state.snapshot()["tote"] == ["cup"]
 
 
+def test_a_drop_into_another_bin_is_tracked_there_by_that_bins_scale(cell_with_scale):
+    task, events = cell_with_scale(800.0, good_spots=())
+    task.masses = {"cup": 0.2, "mug": 0.35}
+    bin_scale = type(task.cell.scale_of("tote"))(200.0)  # bin-a, empty in the tracker, now weighs the cup
+    bin_scale.name = "bin_a_scale"
+    bin_scale.configure()
+    bin_scale.activate()
+    task.cell.devices["bin_a_scale"] = bin_scale
+    task.cell.locations["bin-a"].scale = "bin_a_scale"
+    write(source_grams_before=1000.0)
+    check = StillHolding()
+    assert tick(check, task) is Status.FAILURE
+    assert events == [("dropped", {"back_in_source": False, "name": "cup", "landed_in": "bin-a"})]
+    assert task.state.snapshot() == {"tote": [], "bin-a": ["cup"]}
+    assert "into bin-a" in check.feedback_message
+    assert task.cell.arm.pose().position == task.cell.arm._home_pose().position  # home, out of the cameras' view
+
+
 def test_a_double_pick_is_put_back_into_the_source(cell_with_scale):
     task, events = cell_with_scale(500.0)
     task.cell.suction.on()
