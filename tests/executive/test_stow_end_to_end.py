@@ -135,11 +135,10 @@ FAULT_DEPLOYMENT = DEFAULT_DEPLOYMENT.parent / "sim-faults.toml"
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="issue #4 acceptance not met on every seed yet: seed 7 reaches "
-                                        "20/20 stowed and recognized but 0.67 pick success (see the issue's notes)")
-def test_acceptance_twenty_objects_known_and_novel(tmp_path):
+@pytest.mark.parametrize("seed", [7, 13])  # 13 once stopped early on a 1 cm stick it did not see
+def test_acceptance_twenty_objects_known_and_novel(tmp_path, seed):
     """Issue #4: 20 objects (10 known, 10 novel) all stowed, >= 80% pick success, every identity right."""
-    summary, _ = stow(tmp_path, seed=7, objects=20)
+    summary, _ = stow(tmp_path, seed=seed, objects=20)
     assert summary["objects_stowed"] == 20 and summary["remaining"] == []
     assert summary["recognition_correct"] == 20 == summary["recognitions"]
     assert summary["success_rate"] >= 0.8, summary["attempts"]
