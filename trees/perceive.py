@@ -139,7 +139,6 @@ class ProposeSuction(TaskBehaviour):
         self.feedback_message = f"{len(proposals)} suction proposals, {occupied} occupied cells"
         return Status.SUCCESS  # none for the cup can still leave grasps (a thin stick); SelectProposal decides
 
-
     def _doubt_leaky_looks(self, view: CameraView, found: list) -> list:
         """Scale down spots that look like a surface a suction attempt leaked on (the planner remembers)."""
         planner = self.task.planner

@@ -9,9 +9,9 @@ from py_trees.common import Status
 
 from hal.errors import SafetyViolation
 from hal.types import Pose
+from perception.surface_colour import patch_colour
 from trees.base import TaskBehaviour
 from trees.motion import above, pose_along
-from perception.surface_colour import patch_colour
 from trees.primitives import LEAK, PRIMITIVES, Outcome, Place, overshoot_above_floor, suction_axis
 from trees.tools import GRIPPER_TOOL, holding, lower_and_release, stop_holding
 
