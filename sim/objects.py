@@ -85,9 +85,7 @@ def default_object_set(seed: int, count: int = 10, porous_fraction: float = 0.1,
     known = set(rng.choice(count, size=count // 2, replace=False).tolist()) if count else set()
     specs = []
     for i in range(count):
-        cname, rgb = PALETTE[int(colors[i % len(PALETTE)])]
-        if i >= len(PALETTE):
-            cname = f"{cname}{i // len(PALETTE) + 1}"
+        cname, rgb = _palette_colour(colors, i)
         use_mug = i == 0 and count > 3
         urdf = data_path("objects", "mug.urdf") if use_mug else random_urdf(int(indices[i]))
         base = "mug" if use_mug else f"blob{int(indices[i]):03d}"
@@ -96,6 +94,15 @@ def default_object_set(seed: int, count: int = 10, porous_fraction: float = 0.1,
             porous=i in porous, known=i in known,
         ))
     return specs
+
+
+def _palette_colour(colors: np.ndarray, i: int) -> tuple[str, tuple[float, float, float]]:
+    """The i-th object's colour name and RGB from a permutation of the palette; past the
+    palette's size the names repeat with a number ("red2")."""
+    cname, rgb = PALETTE[int(colors[i % len(PALETTE)])]
+    if i >= len(PALETTE):
+        cname = f"{cname}{i // len(PALETTE) + 1}"
+    return cname, rgb
 
 
 def _replace_unusable(indices: np.ndarray, seed: int) -> np.ndarray:
@@ -167,9 +174,7 @@ def pool_object_set(seed: int, count: int, pool: str, porous_fraction: float = 0
     scales = rng.uniform(lo_s, hi_s, size=count)
     specs = []
     for i in range(count):
-        cname, rgb = PALETTE[int(colors[i % len(PALETTE)])]
-        if i >= len(PALETTE):
-            cname = f"{cname}{i // len(PALETTE) + 1}"
+        cname, rgb = _palette_colour(colors, i)
         index = int(chosen[i])
         specs.append(ObjectSpec(
             name=f"blob{index:03d}-{cname}", urdf=random_urdf(index), mass=round(float(masses[i]), 3), color=rgb,
