@@ -54,6 +54,11 @@ class ObjectSpec:
     porous: bool = False
     known: bool = True
     scale: float = 1.0
+    texture: str | None = None  # an image the visual mesh maps (ARC items); None: flat `color`
+    friction: float = 0.8
+    photo: str | None = None  # a real product photo (ARC items' top.jpg)
+    item_type: str = "blob"  # ARC item type (box, book, ...), "blob" for random_urdfs shapes
+    transparent: bool = False  # depth cameras see (almost) nothing of it
 
 
 def data_path(*parts: str) -> str:

@@ -1,4 +1,7 @@
-"""`pickfirst sim datagen`: make a labelled affordance data set in the pybullet cell.
+"""`pickfirst sim datagen`: make a labelled affordance data set in the pybullet cell;
+`pickfirst sim prepare-items`: preprocess the ARC item meshes into the cache (docs/arc-items.md).
+
+    pickfirst sim prepare-items [--items DIR] [--quiet]
 
     pickfirst sim datagen --out DIR [--scenes N] [--seed S] [--workers K] [--split train|test|both]
                           [--objects N] [--suction-trials N] [--grasp-trials N] [--label-radius PX]
@@ -39,8 +42,15 @@ def _datagen():
 def register(subparsers: argparse._SubParsersAction) -> None:
     sim = subparsers.add_parser("sim", help="tools of the pybullet cell")
     sub = sim.add_subparsers(dest="sim_command", required=True)
-    dg = sub.add_parser("datagen", help="make a labelled suction / grasp data set (docs/datagen.md)")
+    dg = sub.add_parser("datagen", help="make a labelled suction / grasp data set (docs/datagen.md), "
+                                        "or a recognition data set (--kind recognition, docs/recognition-data.md)")
     dg.add_argument("--out", type=Path, required=True, help="data-set folder (one sub-folder per split)")
+    dg.add_argument("--kind", choices=("affordances", "recognition"), default="affordances",
+                    help="affordances (default): suction and grasp labels; recognition: held items and the catalog")
+    dg.add_argument("--samples-per-item", type=positive_int, default=4,
+                    help="recognition: presentations per item (default 4)")
+    dg.add_argument("--pool-items", type=non_negative_int, default=200,
+                    help="recognition: generated products in the train split (default 200)")
     dg.add_argument("--scenes", type=non_negative_int, default=10, help="scenes per split (default 10)")
     dg.add_argument("--seed", type=non_negative_int, default=0, help="base seed (default 0)")
     dg.add_argument("--workers", type=positive_int, default=1, help="worker processes (default 1)")
@@ -59,9 +69,43 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     dg.add_argument("--overwrite", action="store_true", help="replace the split folders if they hold files")
     dg.add_argument("--quiet", action="store_true", help="no progress lines, only the total")
     dg.set_defaults(func=cmd_datagen)
+    pi = sub.add_parser("prepare-items", help="preprocess the ARC items' meshes into the cache (docs/arc-items.md)")
+    pi.add_argument("--items", type=Path, default=None,
+                    help="item folder (default: $PICKFIRST_ARC_DATA/items, else ../shared/data/arc2017/items)")
+    pi.add_argument("--quiet", action="store_true", help="no progress lines, only the total")
+    pi.set_defaults(func=cmd_prepare_items)
+
+
+def cmd_prepare_items(args: argparse.Namespace) -> int:
+    """Build every item's cached assets; exit 1 if an item could not be prepared or was left out."""
+    from sim.arc_items import ItemError, read_items
+    from sim.item_assets import cache_root, prepare_all
+
+    try:
+        items = read_items(args.items)
+    except ItemError as exc:
+        print(f"pickfirst: sim prepare-items: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    t0 = time.perf_counter()
+
+    def progress(i: int, n: int, name: str) -> None:
+        if not args.quiet:
+            print(f"prepare-items [{i + 1}/{n}] {name}", file=sys.stderr, flush=True)
+
+    results = prepare_all(list(items), progress)
+    failed = [(item.name, r) for item, r in results if isinstance(r, Exception)]
+    for name, exc in failed:
+        print(f"pickfirst: sim prepare-items: {exc}", file=sys.stderr)
+    for name, why in items.problems.items():
+        print(f"pickfirst: sim prepare-items: {why} (left out)", file=sys.stderr)
+    print(f"prepare-items: {len(results) - len(failed)} of {len(results) + len(items.problems)} items ready in "
+          f"{cache_root() / 'arc-items'} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+    return 1 if failed or items.problems else 0
 
 
 def cmd_datagen(args: argparse.Namespace) -> int:
+    if args.kind == "recognition":
+        return _recognition_datagen(args)
     datagen = _datagen()
     try:
         config = datagen.DatagenConfig(objects=args.objects, suction_trials=args.suction_trials,
@@ -98,4 +142,22 @@ def cmd_datagen(args: argparse.Namespace) -> int:
         print(f"datagen {split}: {len(mine)} scenes, {st} suction attempts ({sg} good), {gt} grasp attempts "
               f"({gg} good) -> {Path(args.out) / split}", file=sys.stderr)
     print(f"datagen: {len(summaries)} scenes in {wall:.1f} s with {args.workers} worker(s)", file=sys.stderr)
+    return 0
+
+
+def _recognition_datagen(args: argparse.Namespace) -> int:
+    from sim.arc_items import ItemError
+    from sim.datagen.recognition import RecognitionConfig, generate
+
+    splits = ["train", "test"] if args.split == "both" else [args.split]
+    t0 = time.perf_counter()
+    say = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    try:
+        config = RecognitionConfig(samples_per_item=args.samples_per_item, pool_items=args.pool_items, seed=args.seed)
+        meta = generate(args.out, splits, config, overwrite=args.overwrite, progress=say)
+    except (ValueError, FileExistsError, ItemError) as exc:
+        print(f"pickfirst: sim datagen: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    counts = ", ".join(f"{s} {meta['splits'][s]} samples" for s in splits)
+    print(f"datagen recognition: {counts} -> {args.out} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     return 0

@@ -1,0 +1,243 @@
+"""Preprocessed ARC item assets: a decimated textured visual mesh, a convex decomposition
+for collisions, and a URDF, cached under the user's cache directory.
+
+What `prepare` does to an item, every step a pure function of its files (so the cache
+is rebuilt identically on any machine, and whenever the item's files change):
+
+1. Scanned items: read `mesh/mesh.obj` with its materials (`sim.meshes.read_obj`), scale
+   it uniformly so that its largest robust extent (1st to 99th percentile of the
+   vertices, which ignores the scan's stray spikes) equals the largest of `info.json`'s
+   dimensions, centre it on that robust box, decimate it to `MAX_FACES` faces, and bake
+   its material textures into one atlas (pybullet shows one texture per visual shape).
+2. Items never scanned: a proxy box, or an upright cylinder for round items
+   (`sim.arc_items.CYLINDER_PROXIES`), of the item's dimensions, its product photo on
+   every face.
+3. Collision shape: pybullet's V-HACD convex decomposition of the visual mesh (proxies
+   are convex already and collide as their own hull).
+
+The cache lives in `$PICKFIRST_CACHE`, else `$XDG_CACHE_HOME/pickfirst`, else
+`~/.cache/pickfirst`, in a folder named by `PREP_VERSION` and a hash of the item's
+files; it is written to a temporary folder and renamed into place, so two processes
+preparing the same item at once never see half an asset. `pickfirst sim prepare-items`
+prepares every item ahead of time (`make items`; about 30 s on 2 cores).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from sim.arc_items import CYLINDER_PROXIES, ItemError, ItemInfo
+from sim.meshes import (
+    MeshError,
+    bake_atlas,
+    box_mesh,
+    cylinder_mesh,
+    decimate,
+    dominant_colour,
+    read_obj,
+    transformed,
+    write_obj,
+)
+from sim.pb import p
+
+#: Bump when what `prepare` writes changes: old caches are then ignored.
+PREP_VERSION = 5
+#: Faces kept of a scanned mesh (the scans have 1,500 to 24,000).
+MAX_FACES = 2500
+#: Side of each material's tile in the texture atlas, pixels (the scans' frames are 640x480).
+ATLAS_TILE = (480, 360)
+#: Product photo as a proxy's texture, pixels.
+PROXY_TEXTURE = 256
+#: V-HACD settings: at most 16 hulls (depth 4) of 32 vertices each keep contacts cheap:
+#: with the defaults the scans made 44 hulls on average, and physics was most of a run's time.
+VHACD = dict(resolution=50000, maxNumVerticesPerCH=32, concavity=0.02, depth=4, gamma=0.01, minVolumePerCH=0.0001)
+
+
+@dataclass(frozen=True)
+class PreparedItem:
+    urdf: str
+    visual: str
+    collision: str
+    texture: str
+
+
+def cache_root() -> Path:
+    env = os.environ.get("PICKFIRST_CACHE")
+    if env:
+        return Path(env)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "pickfirst"
+
+
+def item_key(item: ItemInfo) -> str:
+    """A hash of what the assets are made from: the item's info, photo and mesh files."""
+    h = hashlib.sha1(f"v{PREP_VERSION}".encode())
+    files = [Path(item.folder) / "info.json", Path(item.photo)]
+    if item.mesh:
+        mesh_dir = Path(item.mesh).parent
+        files += [Path(item.mesh), mesh_dir / "mesh.mtl"]
+        files += sorted((mesh_dir / "textures").glob("*")) if (mesh_dir / "textures").is_dir() else []
+    for f in files:
+        h.update(f.name.encode())
+        try:
+            h.update(f.read_bytes())
+        except OSError:
+            h.update(b"<missing>")
+    return h.hexdigest()[:16]
+
+
+def prepare(item: ItemInfo, root: Path | None = None) -> PreparedItem:
+    """The item's assets, built on first use and then read from the cache."""
+    root = root if root is not None else cache_root()
+    folder = root / "arc-items" / f"{item.name}-{item_key(item)}"
+    build_once(folder, "item.urdf", lambda tmp: _build(item, tmp))
+    return _prepared(folder)
+
+
+def build_once(folder: Path, marker: str, build) -> Path:
+    """`folder`, made by `build(tmp)` into a temporary folder beside it and renamed into
+    place, unless it already holds `marker`: two processes building the same assets at
+    once never see half of them, and the loser's copy is dropped."""
+    if (folder / marker).exists():
+        return folder
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}-", dir=folder.parent))
+    try:
+        build(tmp)
+        try:
+            os.rename(tmp, folder)
+        except OSError:  # another process got there first: its copy is as good
+            if not (folder / marker).exists():
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return folder
+
+
+def _prepared(folder: Path) -> PreparedItem:
+    return PreparedItem(str(folder / "item.urdf"), str(folder / "visual.obj"), str(folder / "collision.obj"),
+                        str(folder / "texture.png"))
+
+
+def _build(item: ItemInfo, out: Path) -> None:
+    files = _prepared(out)
+    if item.mesh:
+        mesh, texture = _scanned_visual(item)
+    else:
+        mesh, texture = _proxy_visual(item)
+    cv2.imwrite(files.texture, cv2.cvtColor(texture, cv2.COLOR_RGB2BGR))
+    write_obj(mesh, files.visual, "texture.png")
+    if item.mesh:
+        _convex_decomposition(files.visual, files.collision, str(out / "vhacd.log"))
+    else:
+        write_obj(mesh, files.collision)
+    Path(files.urdf).write_text(urdf_text(item.name, item.weight, "visual.obj",
+                                          "collision.obj"))
+
+
+def _scanned_visual(item: ItemInfo):
+    try:
+        mesh = read_obj(item.mesh)  # type: ignore[arg-type]
+    except MeshError as exc:
+        raise ItemError(f"item {item.name}: {exc}") from exc
+    used = mesh.vertices[np.unique(mesh.faces)]
+    lo, hi = np.percentile(used, 1, axis=0), np.percentile(used, 99, axis=0)
+    scale = max(item.dimensions) / float(np.max(hi - lo))
+    mesh = transformed(mesh, scale, -(lo + hi) / 2)
+    mesh = decimate(mesh, MAX_FACES)
+    photo = cv2.imread(item.photo, cv2.IMREAD_COLOR)
+    fallback = dominant_colour(cv2.cvtColor(photo, cv2.COLOR_BGR2RGB)) if photo is not None else (128, 128, 128)
+    try:
+        mesh, atlas = bake_atlas(mesh, ATLAS_TILE, fallback_rgb=fallback)
+    except MeshError as exc:
+        raise ItemError(f"item {item.name}: {exc}") from exc
+    return mesh, atlas
+
+
+def _proxy_visual(item: ItemInfo):
+    dims = sorted(item.dimensions)
+    if item.name in CYLINDER_PROXIES:
+        # the odd one out of the three dimensions is the axis; the two alike the diameters
+        gaps = [dims[1] - dims[0], dims[2] - dims[1]]
+        if gaps[0] <= gaps[1]:
+            mesh = cylinder_mesh(dims[0], dims[1], dims[2])
+        else:
+            mesh = cylinder_mesh(dims[1], dims[2], dims[0])
+    else:
+        mesh = box_mesh(tuple(item.dimensions))  # type: ignore[arg-type]
+    photo = cv2.imread(item.photo, cv2.IMREAD_COLOR)
+    if photo is None:
+        raise ItemError(f"item {item.name}: {item.photo}: not a readable image")
+    lit = np.argwhere(photo.max(axis=2) > 40)  # the product, cropped out of the black backdrop
+    if len(lit):
+        (r0, c0), (r1, c1) = lit.min(axis=0), lit.max(axis=0)
+        photo = photo[r0:r1 + 1, c0:c1 + 1]
+    photo = cv2.resize(photo, (PROXY_TEXTURE, PROXY_TEXTURE), interpolation=cv2.INTER_AREA)
+    return mesh, cv2.cvtColor(photo, cv2.COLOR_BGR2RGB)
+
+
+def _convex_decomposition(visual: str, collision: str, log_file: str) -> None:
+    """pybullet's V-HACD, its console output sent to the log file."""
+    client = p.connect(p.DIRECT)
+    try:
+        with _stdout_to(log_file + ".stdout"):
+            p.vhacd(visual, collision, log_file, physicsClientId=client, **VHACD)
+    finally:
+        p.disconnect(client)
+    if not os.path.exists(collision) or os.path.getsize(collision) == 0:
+        raise ItemError(f"convex decomposition of {visual} wrote nothing (see {log_file})")
+
+
+class _stdout_to:
+    """Send file descriptor 1 (C code's printf) to a file for a while."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def __enter__(self):
+        import sys
+        sys.stdout.flush()
+        self.saved = os.dup(1)
+        self.file = open(self.path, "w")
+        os.dup2(self.file.fileno(), 1)
+        return self
+
+    def __exit__(self, *exc):
+        os.dup2(self.saved, 1)
+        os.close(self.saved)
+        self.file.close()
+        return False
+
+
+def urdf_text(name: str, mass: float, visual: str, collision: str) -> str:
+    """A one-link URDF of a mesh; pybullet computes the inertia from the collision shape."""
+    return f"""<?xml version="1.0"?>
+<robot name="{name}">
+  <link name="base">
+    <inertial><origin xyz="0 0 0"/><mass value="{mass:.4f}"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>
+    <visual><geometry><mesh filename="{visual}"/></geometry></visual>
+    <collision><geometry><mesh filename="{collision}"/></geometry></collision>
+  </link>
+</robot>
+"""
+
+
+def prepare_all(items: list[ItemInfo], progress=None) -> list[tuple[ItemInfo, PreparedItem | ItemError]]:
+    """Prepare every item; a failing one is reported, not raised (`progress(i, n, name)`)."""
+    out: list[tuple[ItemInfo, PreparedItem | ItemError]] = []
+    for i, item in enumerate(items):
+        if progress:
+            progress(i, len(items), item.name)
+        try:
+            out.append((item, prepare(item)))
+        except ItemError as exc:
+            out.append((item, exc))
+    return out
