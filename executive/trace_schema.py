@@ -59,6 +59,7 @@ EVENT_TYPES = {
     "recognition": ("name", "confidence"),
     "place": ("bin", "name", "confirmed"),
     "fault": ("node", "device", "operation", "error"),
+    "scale_unsettled": ("node", "scale", "grams", "waited_s"),
 }
 END = {
     "required": {"kind": (str,), "ticks": (int,), "t": NUMBER},

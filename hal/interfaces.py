@@ -14,6 +14,7 @@ HalError into the FAULT state, so every backend behaves the same to its callers.
 from __future__ import annotations
 
 import enum
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -292,6 +293,25 @@ class Scale(Device):
 
     def reading(self) -> ScaleReading:
         return self._call("reading", self._reading)
+
+    def stable_reading(self, timeout_s: float = 3.0, poll_s: float = 0.1) -> ScaleReading:
+        """The first stable reading within `timeout_s` (the scale settles after a change
+        and while nothing touches what it weighs); else the last reading, `stable` False,
+        for the caller to say so. Time passes through `_pause` (a real scale sleeps; the
+        sim's steps its world)."""
+        if timeout_s < 0 or poll_s <= 0:
+            raise ValueError(f"timeout_s must be >= 0 and poll_s > 0, got {timeout_s}, {poll_s}")
+        waited = 0.0
+        r = self.reading()
+        while not r.stable and waited < timeout_s:
+            self._call("reading", self._pause, poll_s)
+            waited += poll_s
+            r = self.reading()
+        return r
+
+    def _pause(self, seconds: float) -> None:
+        """Let `seconds` pass between readings."""
+        time.sleep(seconds)
 
     def tare(self) -> None:
         self._call("tare", self._tare)

@@ -20,6 +20,8 @@ CUP_LENGTH = 0.04
 ROD_LENGTH = 0.30
 ROD_RADIUS = 0.012
 CONTACT_MARGIN = 0.0005
+#: How far (metres) the cup may move from where its vacuum went on and still press on that surface.
+PRESSED_TOLERANCE = 0.003
 
 
 @dataclass(frozen=True)
@@ -160,7 +162,7 @@ class Effector:
             return self.last_seal
         body, point = self.body_under_cup()
         if body is None or body not in masses:
-            self.last_seal = SealResult(False, 0.0, "no-contact")
+            self.last_seal = SealResult(False, self.cup.open_vacuum_kpa, "no-contact")
             return self.last_seal
         # probe the surface as if the tool were not there, so its own shapes block no ray
         here_p, here_q = self.position, self.orientation
@@ -170,6 +172,7 @@ class Effector:
         finally:
             self._place(here_p, here_q)
         self.last_seal = seal
+        self._sealed_at = self.position.copy()
         if seal.sealed:
             inv_p, inv_q = p.invertTransform(self.position.tolist(), self.orientation.tolist())
             obj_p, obj_q = p.getBasePositionAndOrientation(body, physicsClientId=self.client)
@@ -180,6 +183,19 @@ class Effector:
                 p.setCollisionFilterPair(link_body, body, -1, -1, 0, physicsClientId=self.client)
         return seal
 
+    def vacuum_kpa(self) -> float:
+        """The physical vacuum under the cup now: the seal's while it holds an object or
+        still presses on the surface it was switched on against; the open cup's leak once
+        it has left that surface (an object that peeled off on the way up); 0 when off."""
+        if not self.suction_on:
+            return 0.0
+        if self.held is not None:
+            return self.last_seal.vacuum_kpa
+        at = getattr(self, "_sealed_at", None)
+        if at is not None and float(np.linalg.norm(self.position - at)) <= PRESSED_TOLERANCE:
+            return self.last_seal.vacuum_kpa
+        return self.cup.open_vacuum_kpa
+
     def release(self) -> int | None:
         """Vacuum off: the held object (if any) is free again and falls under physics."""
         self.suction_on = False
@@ -189,4 +205,5 @@ class Effector:
                 p.setCollisionFilterPair(link_body, body, -1, -1, 1, physicsClientId=self.client)
         self.held = None
         self.last_seal = SealResult(False, 0.0, "off")
+        self._sealed_at = None
         return body

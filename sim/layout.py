@@ -49,6 +49,7 @@ class CameraSpec:
     near: float = 0.05
     far: float = 2.0
     depth_noise: float = 0.0  # std dev of Gaussian depth noise, metres
+    light_direction: tuple[float, float, float] = (0.3, -0.2, 1.0)  # towards the light, world frame
 
 
 def overhead_cameras(bin_spec: BinSpec, height: float = 0.75, offset: float = 0.22,
@@ -68,15 +69,33 @@ def overhead_cameras(bin_spec: BinSpec, height: float = 0.75, offset: float = 0.
 
 @dataclass(frozen=True)
 class RecognitionStation:
-    """Where the held object is shown to cameras looking up at it."""
+    """Where the held object is shown to cameras around and below it.
+
+    As the ARC cell's recognition station: one camera looking straight up at the
+    presented object and `side_cameras` more around it, each tilted up at
+    `side_elevation_deg` and all `camera_distance` from the tool centre point, at
+    640x480 (a 10 cm label spans about 150 pixels), with the station's own light from
+    below and to one side (the studio's product shots are lit from above).
+    """
 
     present_point: tuple[float, float, float] = (0.6, 0.0, 0.5)  # tool centre point while presenting
-    camera_distance: float = 0.42  # camera below the tool centre point
+    camera_distance: float = 0.42
+    side_cameras: int = 3
+    side_elevation_deg: float = 40.0
+    light_direction: tuple[float, float, float] = (0.4, 0.3, -1.0)
 
     def cameras(self) -> list[CameraSpec]:
         x, y, z = self.present_point
-        return [CameraSpec(name="recognition-0", eye=(x, y, z - self.camera_distance), target=(x, y, z),
-                           up=(1.0, 0.0, 0.0), width=320, height=240, fx=307.5, fy=307.5, cx=159.5, cy=119.5)]
+        d = self.camera_distance
+        specs = [CameraSpec(name="recognition-0", eye=(x, y, z - d), target=(x, y, z), up=(1.0, 0.0, 0.0),
+                            light_direction=self.light_direction)]
+        el = np.deg2rad(self.side_elevation_deg)
+        for k in range(self.side_cameras):
+            az = 2 * np.pi * k / self.side_cameras
+            eye = (x + d * np.cos(el) * np.cos(az), y + d * np.cos(el) * np.sin(az), z - d * np.sin(el))
+            specs.append(CameraSpec(name=f"recognition-{k + 1}", eye=tuple(float(v) for v in eye), target=(x, y, z),
+                                    up=(0.0, 0.0, 1.0), light_direction=self.light_direction))
+        return specs
 
 
 @dataclass(frozen=True)

@@ -43,13 +43,21 @@ def intrinsics_matrix(spec: CameraSpec) -> np.ndarray:
 
 
 def render(client: int, spec: CameraSpec, rng: np.random.Generator | None = None,
-           light_direction: tuple[float, float, float] = (0.3, -0.2, 1.0)) -> tuple[np.ndarray, np.ndarray]:
-    """Colour (H,W,3 uint8) and depth (H,W float32 metres, 0 beyond `far`)."""
-    _, _, rgba, zbuf, _ = p.getCameraImage(
+           light_direction: tuple[float, float, float] | None = None,
+           segmentation: list | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Colour (H,W,3 uint8) and depth (H,W float32 metres, 0 beyond `far`), lit from
+    `light_direction` (default: the camera's own, `spec.light_direction`).
+
+    With a `segmentation` list, the body id of each pixel (H,W int, -1 for none) is
+    appended to it."""
+    _, _, rgba, zbuf, seg = p.getCameraImage(
         spec.width, spec.height, view_matrix(spec), projection_matrix(spec),
-        renderer=p.ER_TINY_RENDERER, lightDirection=light_direction, shadow=0,
-        flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=client,
+        renderer=p.ER_TINY_RENDERER, shadow=0,
+        lightDirection=spec.light_direction if light_direction is None else light_direction,
+        flags=0 if segmentation is not None else p.ER_NO_SEGMENTATION_MASK, physicsClientId=client,
     )
+    if segmentation is not None:
+        segmentation.append(np.asarray(seg, dtype=np.int64).reshape(spec.height, spec.width) & ((1 << 24) - 1))
     rgba = np.asarray(rgba, dtype=np.uint8).reshape(spec.height, spec.width, 4)
     z = np.asarray(zbuf, dtype=np.float64).reshape(spec.height, spec.width)
     n, f = spec.near, spec.far

@@ -1,11 +1,24 @@
-"""Whether a suction cup seals on a surface, and how strongly.
+"""Whether a suction cup seals on a surface, and what vacuum its sensor reads.
 
-Not "any contact sticks": a seal needs (1) the surface normal near the cup's axis,
-(2) a surface flat enough under the cup's lip that no ray around the rim leaks past
-the object's edge or into a step, (3) the torque of the object's weight about the cup
-(gravity acting at the centre of mass, off the cup's axis) below what the vacuum
-holds, (4) a non-porous material. The surface is probed with rays along the approach
-axis: the centre and a ring at the lip radius.
+One continuous leak model, with no level reserved for any cause of failure. The cup's
+pump holds a vacuum against the air that leaks in under its lip and through the
+surface, like a flow through two orifices in series:
+
+    vacuum = max_vacuum * A_pump / (A_pump + A_leak)
+    A_leak = sum over the lip of (segment length x gap) + porosity x cup area
+
+The surface is probed with rays along the approach axis: the centre and a ring at the
+lip radius. The lip's gap at each ray is its hit's distance from the plane fitted to
+the ring, less what the bellows lip conforms (`lip_compliance`); a ray that misses the
+object (the cup hangs over an edge) is a gap of `open_gap`; a surface tilted more than
+the bellows follow (`max_normal_angle`) lifts the lip on one side. A porous material
+(a mesh bag) lets `porosity` of the cup's area through. The cup holds the object only
+when the vacuum is enough to detect a seal (`min_vacuum_kpa`), to carry its weight with
+a margin (vacuum x cup area >= `pull_margin` x weight), and to resist the torque of the
+weight about the cup (centre of mass off its axis) up to `torque_capacity` at full
+vacuum. A porous surface, an edge, a tilt and a rough surface all give a lower vacuum
+by degrees, and overlap: the level says how much air leaks, not why
+(docs/sensor-models.md).
 """
 from __future__ import annotations
 
@@ -20,25 +33,40 @@ GRAVITY = 9.81
 @dataclass(frozen=True)
 class CupSpec:
     radius: float = 0.012  # lip radius, metres (a 24 mm bellows cup)
-    max_vacuum_kpa: float = 60.0
-    max_normal_angle: float = np.deg2rad(30.0)  # bellows compliance
-    max_lip_deviation: float = 0.004  # metres off the fitted plane around the rim
-    torque_capacity: float = 0.35  # N*m the seal holds before peeling
+    max_vacuum_kpa: float = 60.0  # against a perfect seal
+    pump_area: float = 8e-6  # m^2: the pump's flow as an equivalent orifice
+    lip_compliance: float = 0.0015  # metres of unevenness the bellows lip conforms to
+    open_gap: float = 0.006  # metres: the lip over an edge, in the air
+    max_normal_angle: float = np.deg2rad(30.0)  # tilt the bellows follow
+    porosity: float = 0.12  # open share of a porous surface under the cup
+    min_vacuum_kpa: float = 15.0  # the controller detects a seal above this
+    pull_margin: float = 1.5  # vacuum force / weight needed to lift
+    torque_capacity: float = 0.35  # N*m the seal holds at full vacuum before peeling
     rim_rays: int = 12
 
     @property
     def area(self) -> float:
         return float(np.pi * self.radius**2)
 
+    def vacuum_for(self, leak_area: float) -> float:
+        """kPa the pump holds against `leak_area` m^2 of leaks."""
+        return self.max_vacuum_kpa * self.pump_area / (self.pump_area + max(0.0, leak_area))
+
+    @property
+    def open_vacuum_kpa(self) -> float:
+        """What the sensor reads with nothing under the cup (the cup's own opening leaks)."""
+        return self.vacuum_for(self.area)
+
 
 @dataclass(frozen=True)
 class SealResult:
     sealed: bool
-    vacuum_kpa: float
-    reason: str  # "ok" or why it failed: "porous", "angle", "edge", "rough", "torque", "no-contact"
+    vacuum_kpa: float  # the physical vacuum under the cup (the sensor adds its noise)
+    reason: str  # for tests and data labels, never for a sensor: "ok" or the largest cause
     normal_angle: float = 0.0
     lip_deviation: float = 0.0
     torque: float = 0.0
+    leak_area: float = 0.0  # m^2
 
 
 def _perpendicular_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -61,32 +89,49 @@ def evaluate_seal(client: int, body: int, contact_point: np.ndarray, approach: n
     hits = p.rayTestBatch(starts, ends, physicsClientId=client)
     centre = hits[0]
     if centre[0] != body:
-        return SealResult(False, 0.0, "no-contact")
+        return SealResult(False, cup.open_vacuum_kpa, "no-contact", leak_area=cup.area)
     normal = np.asarray(centre[4], dtype=float)
     angle = float(np.arccos(np.clip(np.dot(normal, -a), -1.0, 1.0)))
-    rim = hits[1:]
-    if any(h[0] != body for h in rim):
-        return SealResult(False, 0.0, "edge", angle)
-    points = np.array([h[3] for h in rim])
-    centroid = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - centroid)
-    plane_normal = vt[2]
-    deviation = float(np.max(np.abs((points - centroid) @ plane_normal)))
-    rim_angle = float(np.arccos(np.clip(abs(plane_normal @ a), -1.0, 1.0)))
-    angle = max(angle, rim_angle)
+    on_body = [h[0] == body for h in hits[1:]]
+    points = np.array([h[3] for h, ok in zip(hits[1:], on_body) if ok] + [centre[3]])
+    gaps = np.full(cup.rim_rays, cup.open_gap)
+    deviation = 0.0
+    if len(points) >= 4:
+        centroid = points.mean(axis=0)
+        _, _, vt = np.linalg.svd(points - centroid)
+        plane_normal = vt[2]
+        dist = np.abs((points[:-1] - centroid) @ plane_normal)
+        deviation = float(dist.max()) if len(dist) else 0.0
+        gaps[np.asarray(on_body)] = np.maximum(0.0, dist - cup.lip_compliance)
+        angle = max(angle, float(np.arccos(np.clip(abs(plane_normal @ a), -1.0, 1.0))))
+    if angle > cup.max_normal_angle:  # the lip lifts on one side: half of it, on average
+        gaps = gaps + cup.radius * (np.tan(min(angle, 1.4)) - np.tan(cup.max_normal_angle)) / 2
+    gaps = np.minimum(gaps, cup.open_gap)
+    segment = 2 * np.pi * cup.radius / cup.rim_rays
+    lip_leak = float(np.sum(segment * gaps))
+    leak = lip_leak + (cup.porosity * cup.area if porous else 0.0)
+    vacuum = cup.vacuum_for(leak)
     com = np.asarray(p.getBasePositionAndOrientation(body, physicsClientId=client)[0])
     lever_vec = com - np.asarray(contact_point)
     g = np.array([0.0, 0.0, -1.0])
-    torque = float(np.linalg.norm(np.cross(lever_vec, mass * GRAVITY * g)))
-    if porous:
-        return SealResult(False, 0.1 * cup.max_vacuum_kpa, "porous", angle, deviation, torque)
-    if angle > cup.max_normal_angle:
-        return SealResult(False, 0.05 * cup.max_vacuum_kpa, "angle", angle, deviation, torque)
-    if deviation > cup.max_lip_deviation:
-        return SealResult(False, 0.2 * cup.max_vacuum_kpa, "rough", angle, deviation, torque)
-    quality = 1.0 - 0.5 * deviation / cup.max_lip_deviation - 0.3 * angle / cup.max_normal_angle
-    vacuum = cup.max_vacuum_kpa * float(np.clip(quality, 0.0, 1.0))
+    weight = mass * GRAVITY
+    torque = float(np.linalg.norm(np.cross(lever_vec, weight * g)))
     capacity = cup.torque_capacity * vacuum / cup.max_vacuum_kpa
-    if torque > capacity:
-        return SealResult(False, vacuum, "torque", angle, deviation, torque)
-    return SealResult(True, vacuum, "ok", angle, deviation, torque)
+    holds = (vacuum >= cup.min_vacuum_kpa and vacuum * 1000.0 * cup.area >= cup.pull_margin * weight
+             and torque <= capacity)
+    reason = "ok" if holds else _largest_cause(porous, not all(on_body), angle > cup.max_normal_angle,
+                                               lip_leak, vacuum, cup, torque > capacity)
+    return SealResult(holds, vacuum, reason, angle, deviation, torque, leak)
+
+
+def _largest_cause(porous: bool, edge: bool, tilted: bool, lip_leak: float, vacuum: float, cup: CupSpec,
+                   peels: bool) -> str:
+    if vacuum >= cup.min_vacuum_kpa:
+        return "torque" if peels else "weight"
+    if edge:
+        return "edge"
+    if tilted:
+        return "angle"
+    if porous and lip_leak < cup.porosity * cup.area:
+        return "porous"
+    return "rough"

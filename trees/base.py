@@ -91,6 +91,15 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
             return dict(self.task.masses)
         return {n: m for n, m in self.task.masses.items() if n in listed}
 
+    def weigh(self, scale) -> float:
+        """Grams on `scale` once it settles (within `MotionSettings.scale_timeout_s`); when it
+        never settles, the last reading, and the trace says so (a `scale_unsettled` event)."""
+        r = scale.stable_reading(self.task.motion.scale_timeout_s)
+        if not r.stable:
+            self.task.emit("scale_unsettled", node=self.name, scale=scale.name, grams=round(float(r.grams), 1),
+                           waited_s=self.task.motion.scale_timeout_s)
+        return float(r.grams)
+
     def read(self, key: str, default=None):
         """A blackboard value of this behaviour's namespace, or `default` if unset."""
         try:

@@ -42,7 +42,7 @@ def report_drop(behaviour: TaskBehaviour, name: str | None = None, where: str | 
     scale, before = cell.scale_of(source), behaviour.read("source_grams_before")
     back, by_weight = None, False
     if scale is not None and before is not None:
-        lost_kg = (before - scale.reading().grams) / 1000.0
+        lost_kg = (before - behaviour.weigh(scale)) / 1000.0
         back = abs(lost_kg) * 1000.0 <= BACK_IN_SOURCE_G
         if not back and name is None and name_by_weight:
             name, by_weight = _by_weight(behaviour, lost_kg), True
@@ -80,7 +80,7 @@ def _landed_in(behaviour: TaskBehaviour, name: str) -> str | None:
         expected = task.state.expected_kg(loc) if loc != behaviour.source() else None
         if scale is None or expected is None:
             continue
-        if abs(scale.reading().grams / 1000.0 - expected - mass) <= BY_WEIGHT_KG:
+        if abs(behaviour.weigh(scale) / 1000.0 - expected - mass) <= BY_WEIGHT_KG:
             return loc
     return None
 

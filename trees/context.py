@@ -103,6 +103,7 @@ class MotionSettings:
     finger_floor_clearance: float = 0.004  # finger tips stop this far above the bin floor
     flush_clearance: float = 0.001  # flush grasp: wall-side finger this far off the wall
     disturbance_radius: float = 0.08  # a failed grasp may have pushed what lies this close to its centre
+    scale_timeout_s: float = 3.0  # wait this long for a scale to settle before using an unsteady reading
 
 
 @dataclass

@@ -88,7 +88,7 @@ class CaptureSource(TaskBehaviour):
         frames = [cam.capture() for cam in cell.cameras_of(source)]
         self.bb.frames = frames
         scale = cell.scale_of(source)
-        self.bb.source_grams_before = scale.reading().grams if scale is not None else None
+        self.bb.source_grams_before = self.weigh(scale) if scale is not None else None
         self.feedback_message = f"{len(frames)} frames of {source}"
         return Status.SUCCESS
 

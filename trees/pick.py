@@ -139,7 +139,7 @@ class PickWithPrimitives(TaskBehaviour):
         if scale is None or before is None:
             return False
         masses = self.candidate_masses().values()
-        lost_kg = (before - scale.reading().grams) / 1000.0
+        lost_kg = (before - self.weigh(scale)) / 1000.0
         return bool(masses) and lost_kg > max(masses) + self.HEAVIER_THAN_ANY_KG
 
     def _refused(self, primitive, proposal, place: Place) -> str:

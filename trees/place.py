@@ -27,7 +27,7 @@ class PlaceInStorage(TaskBehaviour):
         bin_name = goal.destination(name, self.source()) if goal is not None else planner.choose_bin(cell.storage())
         loc = cell.locations[bin_name]
         scale = cell.scale_of(bin_name)
-        before = scale.reading().grams if scale is not None else None
+        before = self.weigh(scale) if scale is not None else None
         spot = planner.place_spot(loc.center, loc.size, planner.placed(bin_name))
         carry_over(cell, spot, motion)
         if not holding(cell):  # lost on the way here: nothing to place, and the tracker must know
@@ -35,7 +35,7 @@ class PlaceInStorage(TaskBehaviour):
                                                 name_by_weight=False)
             return Status.FAILURE
         down = lower_and_release(cell, spot, motion)
-        gained = None if before is None else (scale.reading().grams - before) / 1000.0
+        gained = None if before is None else (self.weigh(scale) - before) / 1000.0
         expected = self.task.masses.get(name) if name else None
         confirmed = gained is None or expected is None or gained >= CONFIRM_FRACTION * expected
         self.bb.placed = {"bin": bin_name, "name": name, "gained_kg": gained, "confirmed": confirmed}

@@ -58,7 +58,7 @@ class Recognize(TaskBehaviour):
         scale = cell.scale_of(self.source())
         before = self.bb.source_grams_before
         if scale is not None and before is not None:
-            measured = (before - scale.reading().grams) / 1000.0
+            measured = (before - self.weigh(scale)) / 1000.0
         if not seen and measured is None:
             self.feedback_message = "object not visible and no scale"
             return Status.FAILURE

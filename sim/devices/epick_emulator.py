@@ -38,10 +38,12 @@ FAULT_GRIP_TIMEOUT = 0x06
 
 @dataclass(frozen=True)
 class SuctionState:
+    """What the controller's pump and sensor see: on or off, and the vacuum under the cup
+    (kPa below ambient). Object detection and the porous fault follow from the vacuum
+    alone, as the device decides them; the model says nothing of why."""
+
     on: bool
-    sealed: bool
-    vacuum_kpa: float  # below ambient
-    reason: str = ""  # why not sealed ("porous", "no-contact", ...), "ok" when sealed
+    vacuum_kpa: float
 
 
 class SuctionModel(Protocol):
@@ -57,19 +59,19 @@ class SuctionModel(Protocol):
 
 
 class FixedSurface:
-    """A suction model without a world: seals (or not) as told."""
+    """A suction model without a world: seals at `vacuum_kpa`, or leaks down to `leak_kpa`
+    (0: nothing under the cup; a few kPa: air flowing through a porous surface)."""
 
-    def __init__(self, seals: bool = True, vacuum_kpa: float = 60.0, reason: str = "no-contact") -> None:
-        self.seals, self.vacuum_kpa, self.reason = seals, vacuum_kpa, reason
-        self._state = SuctionState(False, False, 0.0, "off")
+    def __init__(self, seals: bool = True, vacuum_kpa: float = 60.0, leak_kpa: float = 0.0) -> None:
+        self.seals, self.vacuum_kpa, self.leak_kpa = seals, vacuum_kpa, leak_kpa
+        self._state = SuctionState(False, 0.0)
 
     def grip(self) -> SuctionState:
-        self._state = (SuctionState(True, True, self.vacuum_kpa, "ok") if self.seals
-                       else SuctionState(True, False, 0.0, self.reason))
+        self._state = SuctionState(True, self.vacuum_kpa if self.seals else self.leak_kpa)
         return self._state
 
     def release(self) -> SuctionState:
-        self._state = SuctionState(False, False, 0.0, "off")
+        self._state = SuctionState(False, 0.0)
         return self._state
 
     def state(self) -> SuctionState:
@@ -78,12 +80,12 @@ class FixedSurface:
 
 class EPickEmulator(RobotiqRegisterSlave):
     def __init__(self, model: SuctionModel | None = None, *, slave: int = 9, activation_s: float = 0.02,
-                 leak_vacuum_kpa: float = 2.0, default_min_vacuum_kpa: float = 10.0,
+                 porous_vacuum_kpa: float = 4.0, default_min_vacuum_kpa: float = 15.0,
                  host: str = "127.0.0.1", port: int = 0) -> None:
         super().__init__(slave, host, port)
         self.model: SuctionModel = model if model is not None else FixedSurface()
         self.activation_s = float(activation_s)
-        self.leak_vacuum_kpa = float(leak_vacuum_kpa)
+        self.porous_vacuum_kpa = float(porous_vacuum_kpa)
         self.default_min_vacuum_kpa = float(default_min_vacuum_kpa)
         self.fault = 0  # a device fault to report (tests); object-level faults are computed
         self._activation_t: float | None = None
@@ -146,13 +148,12 @@ class EPickEmulator(RobotiqRegisterSlave):
             s = self.model.state()
             max_vac = ATMOSPHERE - self.output[3]
             min_vac = (ATMOSPHERE - self.output[5]) if self.rMOD == 1 else self.default_min_vacuum_kpa
-            if s.on and s.sealed:
-                vacuum = min(s.vacuum_kpa, max_vac)
-                obj = 2 if vacuum >= max_vac - 1.0 else (1 if vacuum >= min_vac else 0)
-            else:
-                vacuum = self.leak_vacuum_kpa
+            vacuum = min(s.vacuum_kpa, max_vac) if s.on else 0.0
+            if vacuum >= min_vac:
+                obj = 2 if vacuum >= max_vac - 1.0 else 1
+            else:  # the pump runs and air keeps flowing in: no object
                 obj = 3
-                if fault == 0 and s.reason == "porous":
+                if fault == 0 and vacuum >= self.porous_vacuum_kpa:  # a partial vacuum: air through the part
                     fault = FAULT_POROUS
         elif self._pending:
             fault = fault or FAULT_ACTION_DELAYED

@@ -18,6 +18,7 @@ import threading
 import numpy as np
 
 from sim.devices.epick_emulator import SuctionState
+from sim.sensors import suction_sensor
 from sim.world import SimWorld
 
 
@@ -54,6 +55,7 @@ class SimSuctionModel:
     def __init__(self, world: SimWorld, settle_steps: int = 60) -> None:
         self.world = world
         self.settle_steps = int(settle_steps)
+        self._rng = np.random.default_rng([world.seed, 7])
 
     def grip(self) -> SuctionState:
         with world_lock(self.world):
@@ -71,9 +73,8 @@ class SimSuctionModel:
     def state(self) -> SuctionState:
         with world_lock(self.world):
             e = self.world.effector
-            sealed = e.held is not None
-            vacuum = e.last_seal.vacuum_kpa if e.suction_on and sealed else 0.0
-            return SuctionState(e.suction_on, sealed, float(vacuum), e.last_seal.reason)
+            vacuum = suction_sensor(e.vacuum_kpa(), self._rng) if e.suction_on else 0.0
+            return SuctionState(e.suction_on, vacuum)
 
 
 class SimGripperModel:

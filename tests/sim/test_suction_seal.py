@@ -52,7 +52,7 @@ def test_steep_approach_does_not_seal(cube_world):
 
 
 def test_heavy_object_far_from_its_centre_of_mass_peels(cube_world):
-    world = cube_world(mass=2.0, scale=3.0)  # 15 cm cube, 2 kg
+    world = cube_world(mass=1.0, scale=3.0)  # 15 cm cube, 1 kg (the ARC hand weight is 0.95 kg)
     world.set_pose("cube", (0.0, 0.0, 0.08))
     e = world.effector
     q = orientation_for_axis(DOWN)
@@ -74,4 +74,27 @@ def test_suction_without_contact_reports_no_vacuum(cube_world):
     e = world.effector
     e.move((0.2, 0.1, 0.3), orientation_for_axis(DOWN), 0.5, False, world.obstacles())
     seal = e.activate_suction(world.masses(), world.porous())
-    assert not seal.sealed and seal.reason == "no-contact" and seal.vacuum_kpa == 0.0
+    assert not seal.sealed and seal.reason == "no-contact"
+    assert seal.vacuum_kpa == pytest.approx(e.cup.open_vacuum_kpa) and seal.vacuum_kpa < 2.0  # the open cup
+
+
+def test_vacuum_falls_by_degrees_and_no_cause_has_a_level_of_its_own(cube_world):
+    """Over an edge, tilted, porous: each a range of vacuum that overlaps the others, so
+    the level tells how much air leaks, not why."""
+    levels: dict[str, list[float]] = {"edge": [], "tilt": [], "porous": []}
+    for k in range(6):
+        world = cube_world()
+        levels["edge"].append(touch_and_suck(world, (0.0142 + 0.0012 * k, 0.0)).vacuum_kpa)
+        world = cube_world()
+        t = np.deg2rad(33 + 3 * k)
+        levels["tilt"].append(touch_and_suck(world, (0.0, 0.0), axis=(np.sin(t), 0.0, -np.cos(t))).vacuum_kpa)
+    for scale in (1.0, 1.6):
+        world = cube_world(porous=True, scale=scale)
+        world.set_pose("cube", (0.0, 0.0, 0.03 * scale))
+        levels["porous"].append(touch_and_suck(world, (0.0, 0.0)).vacuum_kpa)
+    for values in levels.values():
+        assert all(0.5 < v < 15.0 for v in values), levels  # a partial vacuum, never a seal
+    for name in ("edge", "tilt"):
+        assert max(levels[name]) - min(levels[name]) > 1.0, levels  # by degrees, not one code
+    for v in levels["porous"]:  # a porous top reads like some edge and some tilt
+        assert min(levels["edge"]) < v < max(levels["edge"]) and min(levels["tilt"]) < v < max(levels["tilt"]), levels

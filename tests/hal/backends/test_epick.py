@@ -79,9 +79,9 @@ def test_off_is_a_passive_release(emulator, cup):
 
 
 def test_porous_material_is_no_seal_not_a_device_fault(emulator, surface, cup):
-    surface.seals, surface.reason = False, "porous"
+    surface.seals, surface.leak_kpa = False, 8.0  # air flows through the part: a partial vacuum
     r = cup.on()
-    assert r.on and not r.sealed and r.vacuum_kpa < 5.0
+    assert r.on and not r.sealed and 7.0 <= r.vacuum_kpa <= 9.0
     assert cup.last_fault == "porous material detected"
     assert cup.state is LifecycleState.ACTIVE
 

@@ -146,7 +146,7 @@ def test_epick_grip_and_release_registers():
 
 
 def test_epick_porous_fault():
-    em = EPickEmulator(FixedSurface(seals=False, reason="porous"), activation_s=0.0).start()
+    em = EPickEmulator(FixedSurface(seals=False, leak_kpa=8.0), activation_s=0.0).start()
     line = Line(em.url)
     try:
         line.ask(with_crc(H("09 10 03 E8 00 03 06 01 00 00 64 00 00")), 8)
