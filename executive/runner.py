@@ -31,7 +31,7 @@ from executive.config import Deployment
 from executive.goals import PickGoal, StowGoal
 from executive.pick_task import PickSetup, prepare_pick, write_final_locations
 from executive.planner import Planner
-from executive.state import StateTracker
+from executive.state import UNKNOWN, StateTracker
 from executive.trace import TraceRecorder
 from hal.cell import Cell
 from hal.faults import FaultRecord, inject
@@ -151,12 +151,15 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
             where = f"{len(pick.targets)} ordered items, {len(initial)} objects in {', '.join(cell.storage())}"
         else:
             initial = truth.contents(source) if truth is not None else None
-            # a stow task starts with every catalog item in the source, as ARC's stow task lists the tote's items
-            state = StateTracker.for_locations(cell.locations, {source: list(masses)}, masses)
+            # The sim's stow task says how many objects the tote holds, not which: each is
+            # recognized against the whole catalog (most of it distractors). A cell without
+            # a simulator starts with every catalog item listed in the source.
+            listed = [UNKNOWN] * len(initial) if initial is not None else list(masses)
+            state = StateTracker.for_locations(cell.locations, {source: listed}, masses)
             goal = StowGoal(source, cell.storage(), planner, state)
             where = f"{'?' if initial is None else len(initial)} objects in {source}"
         task = TaskContext(
-            cell=cell, planner=planner, clock=clock, budget_s=budget,
+            cell=cell.without_ground_truth(), planner=planner, clock=clock, budget_s=budget,
             perception=PerceptionSettings(**deployment.perception.__dict__),
             recognizer=ProductIndex([(it.name, it.images) for it in items]),
             masses=masses, state=state, started_at=clock.now(), goal=goal,
@@ -170,7 +173,7 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
         if pick is not None:
             header["task"].update(task_files=str(pick.files), order=pick.targets)
         recorder = TraceRecorder(run_dir / "trace.jsonl", tree, header, clock, artifacts=True)
-        task.cell = recorder.trace_devices(cell)  # every HAL call of the tree becomes a trace event
+        task.cell = recorder.trace_devices(task.cell)  # every HAL call of the tree becomes a trace event
 
         def emit(kind: str, **data: Any) -> None:
             if kind == "recognition" and truth is not None:

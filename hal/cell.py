@@ -5,6 +5,7 @@ build small ones by hand. Nothing reads a global for devices.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 
@@ -66,6 +67,12 @@ class Cell:
     @property
     def ground_truth(self) -> GroundTruth | None:
         return self._one(GroundTruth, required=False)
+
+    def without_ground_truth(self) -> "Cell":
+        """The cell a tree is given: every device but the simulator's ground truth, which
+        only the runner holds, to score a run (a behaviour cannot reach what it may not know)."""
+        devices = {n: d for n, d in self.devices.items() if not isinstance(d, GroundTruth)}
+        return dataclasses.replace(self, devices=devices)
 
     def camera(self, name: str) -> RGBDCamera:
         dev = self.devices[name]

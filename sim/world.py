@@ -19,6 +19,7 @@ from sim.jaws import JawGripper
 from sim.layout import BinSpec, CameraSpec, CellLayout, overhead_cameras
 from sim.objects import ObjectSpec
 from sim.render import render
+from sim.sensors import rgbd_sensor
 
 log = logging.getLogger(__name__)
 
@@ -28,6 +29,23 @@ PARK_POSITION = (3.0, 0.0, 0.6)
 #: Simulated seconds a tool change takes (the real cell flips its suction cup or swaps tools).
 TOOL_CHANGE_S = 1.0
 TOOLS = ("suction", "gripper")
+#: Times a product that bounced out of its bin while the scene was built is dropped again.
+DROP_RETRIES = 3
+#: (roll, pitch) that put each of a box's six faces down.
+_LYING_FACES = ((0.0, 0.0), (np.pi, 0.0), (np.pi / 2, 0.0), (-np.pi / 2, 0.0), (0.0, np.pi / 2), (0.0, -np.pi / 2))
+
+
+def apply_look(client: int, body: int, spec: ObjectSpec, textures: dict[str, int]) -> None:
+    """Show the object as it looks: its texture (ARC items) or its flat colour (blobs).
+
+    `textures` caches loaded images by path, so each is loaded once per client."""
+    if spec.texture is None:
+        p.changeVisualShape(body, -1, rgbaColor=[*spec.color, 1.0], physicsClientId=client)
+        return
+    if spec.texture not in textures:
+        textures[spec.texture] = p.loadTexture(spec.texture, physicsClientId=client)
+    p.changeVisualShape(body, -1, textureUniqueId=textures[spec.texture], rgbaColor=[1, 1, 1, 1],
+                        physicsClientId=client)
 
 
 @dataclass
@@ -39,13 +57,16 @@ class SimObject:
 class SimWorld:
     def __init__(self, layout: CellLayout, objects: list[ObjectSpec], seed: int = 0,
                  source: str = "tote", depth_noise: float = 0.0, settle_steps: int = 480,
-                 camera_resolution: tuple[int, int] = (640, 480), fill: dict[str, int] | None = None) -> None:
+                 camera_resolution: tuple[int, int] = (640, 480), fill: dict[str, int] | None = None,
+                 camera_noise: bool = False) -> None:
         self.layout = layout
         self.seed = seed
         # pybullet is not thread-safe: device emulators serving this world from their own
         # threads, and the sim HAL devices, take this lock around every call into it.
         self.lock = threading.RLock()
         self.rng = np.random.default_rng(seed)
+        self.camera_noise = camera_noise  # SR300-like depth holes and noise, colour noise
+        self.sensor_rng = np.random.default_rng([seed, 11])  # the cameras' own, so noise leaves the scene alone
         self.client = p.connect(p.DIRECT)
         p.resetSimulation(physicsClientId=self.client)
         p.setGravity(0, 0, -9.81, physicsClientId=self.client)
@@ -69,6 +90,7 @@ class SimWorld:
         self.tool = "suction"  # which tool the arm moves: the suction effector or the jaws
         self.last_held: int | None = None  # the body most recently picked by either tool
         self.objects: dict[str, SimObject] = {}
+        self._textures: dict[str, int] = {}  # image path -> pybullet texture id
         # `fill` drops the objects, in order, that many into each named bin; else all into `source`
         start = 0
         for bin_name, count in (fill or {source: len(objects)}).items():
@@ -77,6 +99,8 @@ class SimWorld:
         if start != len(objects):
             raise ValueError(f"fill places {start} objects but {len(objects)} were given")
         self.step(settle_steps)
+        #: What the product catalog lists (the sim backend sets the whole item set here).
+        self.catalog: list[ObjectSpec] = list(objects)
 
     # -- construction ---------------------------------------------------------------
     def _build_floor(self) -> None:
@@ -107,6 +131,9 @@ class SimWorld:
             self.bin_bodies.setdefault(spec.name, []).append(body)
 
     def _spawn(self, specs: list[ObjectSpec], bin_spec: BinSpec, settle_steps: int) -> None:
+        if any(s.texture is not None for s in specs):
+            self._drop_lying(specs, bin_spec)
+            return
         cx, cy, cz = bin_spec.center
         sx, sy = bin_spec.size
         margin = 0.07
@@ -119,14 +146,68 @@ class SimWorld:
         if settle_steps:
             self.step(settle_steps)
 
+    def _drop_lying(self, specs: list[ObjectSpec], bin_spec: BinSpec) -> None:
+        """Drop products one by one onto the pile, lying on a face at a random turn, as a
+        person empties a bag into a tote; one that bounced out is dropped again nearer the
+        middle (up to `DROP_RETRIES` times), so the scene holds what it was given."""
+        cx, cy, cz = bin_spec.center
+        sx, sy = bin_spec.size
+        for spec in specs:
+            x = cx + self.rng.uniform(-sx / 2 + 0.08, sx / 2 - 0.08)
+            y = cy + self.rng.uniform(-sy / 2 + 0.08, sy / 2 - 0.08)
+            face = self.rng.integers(0, 6)
+            roll, pitch = _LYING_FACES[int(face)]
+            yaw = self.rng.uniform(0, 2 * np.pi)
+            orn = p.getQuaternionFromEuler([roll + self.rng.normal(0, 0.1), pitch + self.rng.normal(0, 0.1), yaw])
+            self.add_object(spec, (x, y, self._pile_top(bin_spec) + 0.15), orn, settle_steps=0)
+            body = self.body_of(spec.name)
+            lo, hi = p.getAABB(body, physicsClientId=self.client)
+            if hi[1] - lo[1] > 0.6 * sy:  # too long for the bin's width: turned to lie along its length
+                orn = self._turned_to_fit(body, orn)
+                p.resetBasePositionAndOrientation(body, (x, y, self._pile_top(bin_spec) + 0.15), orn,
+                                                  physicsClientId=self.client)
+            self.step(90)
+        for _ in range(DROP_RETRIES):
+            outside = [n for n, o in self.objects.items() if o.spec in specs and n not in self.contents(bin_spec.name)]
+            if not outside:
+                break
+            for name in outside:
+                body = self.body_of(name)
+                orn = self._turned_to_fit(body, p.getQuaternionFromEuler([0.0, 0.0, 0.0]))
+                x = cx + self.rng.uniform(-sx / 6, sx / 6)
+                y = cy + self.rng.uniform(-sy / 6, sy / 6)
+                self.set_pose(name, (x, y, self._pile_top(bin_spec) + 0.1), orn, settle_steps=150)
+
+    def _turned_to_fit(self, body: int, orientation) -> tuple[float, ...]:
+        """`orientation` turned about the vertical so the body's footprint is narrowest in y
+        (bins are longer in x), in 15 degree steps."""
+        pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=self.client)
+        best, best_width = tuple(orientation), np.inf
+        for yaw in np.arange(0.0, np.pi, np.pi / 12):
+            turn = p.getQuaternionFromEuler([0.0, 0.0, float(yaw)])
+            orn = p.multiplyTransforms([0, 0, 0], turn, [0, 0, 0], orientation)[1]
+            p.resetBasePositionAndOrientation(body, pos, orn, physicsClientId=self.client)
+            lo, hi = p.getAABB(body, physicsClientId=self.client)
+            if hi[1] - lo[1] < best_width - 1e-4:
+                best, best_width = tuple(orn), hi[1] - lo[1]
+        return best
+
+    def _pile_top(self, bin_spec: BinSpec) -> float:
+        """Height of the highest object over a bin (its floor when empty)."""
+        top = bin_spec.center[2]
+        for name, obj in self.objects.items():
+            if bin_spec.contains(self.position(name)):
+                top = max(top, p.getAABB(obj.body, physicsClientId=self.client)[1][2])
+        return top
+
     def add_object(self, spec: ObjectSpec, position, orientation=(0.0, 0.0, 0.0, 1.0), settle_steps: int = 120) -> None:
         """Put one more object into the scene (scripted scenes, tests) and let it settle."""
         if spec.name in self.objects:
             raise ValueError(f"the scene already has an object named {spec.name!r}")
         body = p.loadURDF(spec.urdf, list(position), list(orientation), globalScaling=spec.scale,
                           physicsClientId=self.client)
-        p.changeDynamics(body, -1, mass=spec.mass, lateralFriction=0.8, physicsClientId=self.client)
-        p.changeVisualShape(body, -1, rgbaColor=[*spec.color, 1.0], physicsClientId=self.client)
+        p.changeDynamics(body, -1, mass=spec.mass, lateralFriction=spec.friction, physicsClientId=self.client)
+        apply_look(self.client, body, spec, self._textures)
         self.objects[spec.name] = SimObject(spec, body)
         self.step(settle_steps)
 
@@ -250,6 +331,17 @@ class SimWorld:
             frontier = reached
         return sorted(inside[b] for b in resting)
 
+    def tool_touches(self, bin_name: str) -> bool:
+        """Whether a tool (the cup, its rod or the jaws) presses on the bin or on what rests
+        in it (a scale under the bin feels it); what the tool holds does not count."""
+        resting = {self.objects[n].body for n in self.contents(bin_name)}
+        targets = resting | set(self.bin_bodies.get(bin_name, ()))
+        for tool in (self.effector.body, self.effector.rod, self.jaws.body):
+            for c in p.getContactPoints(bodyA=tool, physicsClientId=self.client):
+                if c[2] in targets:
+                    return True
+        return False
+
     def held_object(self) -> str | None:
         held = self.held_bodies()
         return self.name_of(held[0]) if held else None
@@ -277,7 +369,15 @@ class SimWorld:
         return total, still
 
     def render(self, camera: str) -> tuple[np.ndarray, np.ndarray]:
-        return render(self.client, self.cameras[camera], self.rng)
+        """What the camera reports: the rendered frame through the SR300-like sensor model
+        (`sim.sensors.rgbd_sensor`) when the world has `camera_noise`."""
+        if not self.camera_noise:
+            return render(self.client, self.cameras[camera], self.rng)
+        seg: list = []
+        color, depth = render(self.client, self.cameras[camera], self.rng, segmentation=seg)
+        see_through = [o.body for o in self.objects.values() if o.spec.transparent]
+        transparent = np.isin(seg[0], see_through) if see_through else None
+        return rgbd_sensor(color, depth, transparent, self.sensor_rng)
 
     def close(self) -> None:
         if self.client is not None and p.isConnected(self.client):

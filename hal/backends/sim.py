@@ -36,11 +36,13 @@ from hal.types import (
     SuctionReading,
 )
 from sim.layout import BinSpec, CellLayout, RecognitionStation
-from sim.objects import default_object_set
-from sim.product_images import render_product_images
+from sim.arc_items import ItemError, arc_object_set, item_spec, read_items
+from sim.objects import ObjectSpec, default_object_set
+from sim.product_images import render_product_images, studio_images
 from sim.render import cam_to_world
+from sim.sensors import ScaleSensor, suction_sensor
 from sim.world import TOOLS as SIM_TOOLS
-from sim.world import SimWorld
+from sim.world import TIME_STEP, SimWorld
 
 WORLD_KEY = "sim.world"
 
@@ -50,6 +52,10 @@ SIM_SECTION_OPTIONS: dict[str, Option] = {
     "porous_fraction": Option(float, 0.1, "share of objects suction cannot seal on"),
     "depth_noise": Option(float, 0.0, "std dev of depth noise, metres"),
     "camera_width": Option(int, 640, "overhead camera width, pixels (height is 3/4 of it)"),
+    "camera_noise": Option(bool, True, "SR300-like depth noise and holes (edges, dark, transparent), colour noise"),
+    "object_set": Option(str, "arc", "what the scene holds: 'arc' (the ARC 2017 items, half known, half novel; "
+                                     "the catalog lists all of them) or 'blobs' (random_urdfs shapes, one colour each)"),
+    "items": Option(str, None, "folder of ARC items (default: $PICKFIRST_ARC_DATA/items, else ../shared/data/arc2017/items)"),
     "fill": Option(dict, None, "objects dropped into each location, e.g. {bin-a = 10, bin-b = 10} "
                                "(default: `objects` into the source)"),
 }
@@ -76,10 +82,30 @@ def build_world(context: BackendContext) -> SimWorld:
     layout = CellLayout(bins=tuple(bins), station=RecognitionStation(present_point=station_point))
     fill = _fill(s["fill"], context) if s["fill"] else None
     count = sum(fill.values()) if fill else s["objects"]
-    objects = default_object_set(s["seed"], count, porous_fraction=s["porous_fraction"])
+    objects, catalog = _object_set(s, count)
     width = int(s["camera_width"])
-    return SimWorld(layout, objects, seed=s["seed"], source=source or bins[0].name,
-                    depth_noise=s["depth_noise"], camera_resolution=(width, width * 3 // 4), fill=fill)
+    world = SimWorld(layout, objects, seed=s["seed"], source=source or bins[0].name,
+                     depth_noise=s["depth_noise"], camera_resolution=(width, width * 3 // 4), fill=fill,
+                     camera_noise=bool(s["camera_noise"]))
+    world.catalog = catalog
+    return world
+
+
+def _object_set(s: dict[str, Any], count: int) -> tuple[list[ObjectSpec], list[ObjectSpec]]:
+    """The scene's objects and the catalog's items, as `[sim] object_set` says."""
+    kind = s["object_set"]
+    if kind == "blobs":
+        objects = default_object_set(s["seed"], count, porous_fraction=s["porous_fraction"])
+        return objects, objects
+    if kind != "arc":
+        raise DeviceFault("sim", "configure", f"[sim] object_set: expected 'arc' or 'blobs', got {kind!r}")
+    try:
+        items = read_items(s["items"])
+        objects = arc_object_set(items, s["seed"], count)
+        catalog = [item_spec(info) for info in items]
+    except ItemError as exc:
+        raise DeviceFault("sim", "configure", str(exc)) from exc
+    return objects, catalog
 
 
 def _fill(fill: dict, context: BackendContext) -> dict[str, int]:
@@ -187,10 +213,15 @@ class SimSuctionCup(_SimDevice, SuctionCup):
         return cls(name, context)
 
     def _reading(self) -> SuctionReading:
+        """The pressure sensor: the physical vacuum plus noise; the seal flag is the
+        controller's threshold on that reading, as a real one decides it."""
         e = self.world.effector
-        held = e.held is not None
-        vacuum = e.last_seal.vacuum_kpa if e.suction_on else 0.0
-        return SuctionReading(vacuum, held, e.suction_on, self.world.time)
+        vacuum = suction_sensor(e.vacuum_kpa(), self._rng) if e.suction_on else 0.0
+        return SuctionReading(vacuum, vacuum >= e.cup.min_vacuum_kpa, e.suction_on, self.world.time)
+
+    def _on_configure(self) -> None:
+        super()._on_configure()
+        self._rng = np.random.default_rng([int(sim_settings(self._context)["seed"]), 7])
 
     def _set(self, on: bool) -> SuctionReading:
         if on:
@@ -246,29 +277,35 @@ class SimGripper(_SimDevice, ParallelGripper):
 
 
 class SimScale(_SimDevice, Scale):
-    """A scale under a bin: the masses resting in it, with Gaussian noise and a tare."""
+    """A scale under a bin: the masses resting in it through a load-cell model
+    (`sim.sensors.ScaleSensor`: noise, settling after a change, drift, unstable while the
+    arm presses on the bin), and a tare."""
 
     OPTIONS = {
         "location": Option(str, doc="the location (bin) this scale is under"),
-        "noise_grams": Option((int, float), 0.5, "std dev of reading noise, grams"),
+        "noise_grams": Option((int, float), 1.0, "std dev of reading noise, grams"),
+        "settle_s": Option((int, float), 1.2, "seconds a reading stays unstable after the load changes"),
     }
 
-    def __init__(self, name: str, context: BackendContext, location: str, noise_grams: float = 0.5) -> None:
+    def __init__(self, name: str, context: BackendContext, location: str, noise_grams: float = 1.0,
+                 settle_s: float = 1.2) -> None:
         Scale.__init__(self, name)
         self._bind(context)
         self.location = location
         self.noise_grams = float(noise_grams)
+        self.settle_s = float(settle_s)
         self._offset = 0.0
-        self._rng = np.random.default_rng(0)  # reseeded from the scene's seed at configure
+        self._sensor: ScaleSensor | None = None  # built at configure, seeded from the scene
 
     @classmethod
     def from_config(cls, name: str, options: dict[str, Any], context: BackendContext) -> "SimScale":
-        return cls(name, context, options["location"], options.get("noise_grams", 0.5))
+        return cls(name, context, options["location"], options.get("noise_grams", 1.0), options.get("settle_s", 1.2))
 
     def _on_configure(self) -> None:
         super()._on_configure()
         seed = int(sim_settings(self._context)["seed"])
-        self._rng = np.random.default_rng([seed, sum(map(ord, self.name))])
+        self._sensor = ScaleSensor(np.random.default_rng([seed, sum(map(ord, self.name))]),
+                                   noise_grams=self.noise_grams, settle_s=self.settle_s)
         try:
             self.world.layout.bin(self.location)
         except KeyError as exc:
@@ -276,11 +313,15 @@ class SimScale(_SimDevice, Scale):
 
     def _gross(self) -> tuple[float, bool]:
         kg, still = self.world.bin_mass(self.location)
-        return kg * 1000.0 + float(self._rng.normal(0.0, self.noise_grams)), still
+        assert self._sensor is not None
+        return self._sensor.read(kg * 1000.0, self.world.time, self.world.tool_touches(self.location), still)
 
     def _reading(self) -> ScaleReading:
-        grams, still = self._gross()
-        return ScaleReading(grams - self._offset, still, self.world.time)
+        grams, stable = self._gross()
+        return ScaleReading(grams - self._offset, stable, self.world.time)
+
+    def _pause(self, seconds: float) -> None:
+        self.world.step(max(1, int(round(seconds / TIME_STEP))))
 
     def _tare(self) -> None:
         self._offset = self._gross()[0]
@@ -331,7 +372,9 @@ class SimCamera(_SimDevice, RGBDCamera):
 
 
 class SimCatalog(_SimDevice, ProductCatalog):
-    """Product images rendered for every object of the scene, with their masses."""
+    """The scene's product catalog with masses: for ARC items every item of the set (most
+    are not in the bin), each with its real photo and studio renders; for blobs the
+    scene's objects, rendered in flat colour."""
 
     OPTIONS = {"image_size": Option(int, 160, "product image side, pixels")}
 
@@ -347,11 +390,14 @@ class SimCatalog(_SimDevice, ProductCatalog):
 
     def _items(self) -> list[ProductItem]:
         if self._cache is None:
-            self._cache = [
-                ProductItem(o.spec.name, o.spec.mass, render_product_images(o.spec, self.image_size), o.spec.known)
-                for o in self.world.objects.values()
-            ]
+            self._cache = [ProductItem(spec.name, spec.mass, self._images(spec), spec.known)
+                           for spec in self.world.catalog]
         return list(self._cache)
+
+    def _images(self, spec: ObjectSpec) -> list[np.ndarray]:
+        if spec.texture is None:  # a blob: six flat-colour views
+            return render_product_images(spec, self.image_size)
+        return studio_images(spec, self.image_size)
 
 
 class SimGroundTruth(_SimDevice, GroundTruth):
