@@ -1,6 +1,8 @@
-"""`pickfirst eval affordances`: the geometric baselines against a labelled data set.
+"""`pickfirst eval affordances`: the geometric baselines against a labelled data set;
+`pickfirst eval recognition`: the recognizers against a recognition data set (Table 3).
 
     pickfirst eval affordances --data DIR [--split test] [--out DIR] [--quiet]
+    pickfirst eval recognition --data DIR [--split test] [--weight-sigma G] [--out DIR]
 
 Scores the suction and grasp baselines of `perception` on every scene of DIR/<split>
 (perception.evaluation), prints the paper's Table 2 layout as Markdown (precision of
@@ -33,6 +35,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     aff.add_argument("--out", type=Path, help="write table.md, table.json and counts.json here")
     aff.add_argument("--quiet", action="store_true", help="no progress lines")
     aff.set_defaults(func=cmd_affordances)
+    rec = sub.add_parser("recognition", help="recognizers vs. a recognition data set (Table 3 layout)")
+    rec.add_argument("--data", type=Path, required=True, help="data-set folder (pickfirst sim datagen --kind recognition)")
+    rec.add_argument("--split", default="test", help="split to evaluate (default test)")
+    rec.add_argument("--weight-sigma", type=float, default=1.4,
+                     help="grams of noise on the weighed item, as a scale delta (default 1.4)")
+    rec.add_argument("--out", type=Path, help="write table.md and table.json here")
+    rec.set_defaults(func=cmd_recognition)
 
 
 def report_markdown(evaluation) -> str:
@@ -60,4 +69,21 @@ def cmd_affordances(args: argparse.Namespace) -> int:
         (args.out / "counts.json").write_text(json.dumps(ev.as_dict(), indent=2) + "\n", encoding="utf-8")
     print(text, end="")
     say(f"eval: {ev.scenes} scenes, {ev.views} views in {ev.seconds:.1f} s")
+    return 0
+
+
+def cmd_recognition(args: argparse.Namespace) -> int:
+    from perception.recognition_eval import markdown, table3
+
+    try:
+        table = table3(args.data, args.split, weight_sigma_g=args.weight_sigma)
+    except (FileNotFoundError, KeyError, PerceptionInputError) as exc:
+        print(f"pickfirst: eval recognition: {exc}", file=sys.stderr)
+        return EXIT_DATA
+    text = markdown(table) + "\n"
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "table.md").write_text(text, encoding="utf-8")
+        (args.out / "table.json").write_text(json.dumps(table, indent=2) + "\n", encoding="utf-8")
+    print(text, end="")
     return 0
