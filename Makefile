@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test test-slow system-deps bench affordance-table clean
+.PHONY: venv items demo test test-slow system-deps bench affordance-table recognition-table clean
 
 venv: $(STAMP)
 
@@ -26,13 +26,18 @@ system-deps:
 	  else echo "make: libusb-1.0-0 missing (apt-get install libusb-1.0-0); the RealSense tests will skip"; fi; \
 	fi
 
-demo: $(STAMP)
+# The ARC items' meshes, decimated, textured and decomposed for collisions, in the user's
+# cache (docs/arc-items.md). Fast when the cache is there; about 30 s on 2 cores when not.
+items: $(STAMP)
+	-$(BIN)/pickfirst sim prepare-items --quiet
+
+demo: $(STAMP) items
 	$(BIN)/pickfirst run --deployment deployments/sim.toml
 
-test: $(STAMP) system-deps
+test: $(STAMP) system-deps items
 	$(BIN)/python -m pytest -q
 
-test-slow: $(STAMP) system-deps
+test-slow: $(STAMP) system-deps items
 	$(BIN)/python -m pytest -q -m slow
 
 bench: $(STAMP)
@@ -44,6 +49,13 @@ AFFORDANCE_DATA ?= runs/affordance-data
 affordance-table: $(STAMP)
 	$(BIN)/pickfirst sim datagen --out $(AFFORDANCE_DATA) --split test --scenes 30 --seed 0 --workers 2 --overwrite
 	$(BIN)/pickfirst eval affordances --data $(AFFORDANCE_DATA) --split test --out runs/affordance-table
+
+# The recognition table (docs/recognition-data.md): held ARC items at the recognition
+# station against all 40 catalog items, the paper's Table 3 layout.
+RECOGNITION_DATA ?= runs/recognition-data
+recognition-table: $(STAMP) items
+	$(BIN)/pickfirst sim datagen --kind recognition --out $(RECOGNITION_DATA) --split test --samples-per-item 4 --seed 0 --overwrite --quiet
+	$(BIN)/pickfirst eval recognition --data $(RECOGNITION_DATA) --out runs/recognition-table
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -260,13 +260,16 @@ _RUNS: dict[str, Path] = {}  # one run per session, whichever test module asks f
 
 @pytest.fixture(scope="session")
 def small_run(tmp_path_factory) -> Path:
-    """A 3-object stow run in the pybullet cell, with --html: its run directory."""
+    """A 3-object stow run in the pybullet cell's blob world (every primitive's devices in
+    use, deterministic), with --html: its run directory."""
     if "small" not in _RUNS:
         from executive.config import DEFAULT_DEPLOYMENT, load_deployment
         from executive.runner import RunOptions, run_stow
 
+        from blob_world import blob_deployment
+
         runs = tmp_path_factory.mktemp("trace-runs")
-        summary = run_stow(load_deployment(DEFAULT_DEPLOYMENT),
+        summary = run_stow(load_deployment(blob_deployment(DEFAULT_DEPLOYMENT, runs)),
                            RunOptions(seed=3, objects=3, runs_dir=runs, run_id="small", html=True),
                            lambda line: None)
         assert summary["status"].startswith("finished"), summary

@@ -45,7 +45,7 @@ def test_default_deployment_loads():
     (edit('role = "arm"', 'role = "robot"'), "devices.arm.role", "expected one of"),
     (edit('scale = "tote_scale"', 'scale = "nope"'), "locations.tote.scale",
      "names device 'nope', which is not declared under [devices]"),
-    (edit('cameras = ["recognition_cam"]', 'cameras = ["tote_scale"]'), "recognition.cameras",
+    (edit('cameras = ["recognition_cam", "recognition_cam_1"', 'cameras = ["tote_scale", "recognition_cam_1"'), "recognition.cameras",
      "device 'tote_scale' has role 'scale', expected 'camera'"),
     (edit('[run]', '[run]\nspeeed = 3'), "run.speeed", "unknown key"),
     (edit('camera = "tote-0"', 'camera = "tote-0"\nfps = 30'), "devices.tote_cam_0.fps",

@@ -8,11 +8,14 @@ from executive.config import load_deployment
 from executive.runner import RunOptions, run_stow
 from executive.task_files import TaskFileError, load_pick_task
 
+from blob_world import blob_deployment, blob_text
+
 PICK_DEPLOYMENT = Path(__file__).resolve().parents[2] / "deployments" / "sim-pick.toml"
 
 
 def deployment(tmp_path, per_bin: int):
-    text = PICK_DEPLOYMENT.read_text().replace("fill = { bin-a = 10, bin-b = 10 }",
+    """The pick deployment in the blob world (blob_world.py), `per_bin` objects in each bin."""
+    text = blob_text(PICK_DEPLOYMENT.read_text()).replace("fill = { bin-a = 10, bin-b = 10 }",
                                                f"fill = {{ bin-a = {per_bin}, bin-b = {per_bin} }}")
     path = tmp_path / "pick.toml"
     path.write_text(text)
@@ -56,7 +59,7 @@ def test_a_task_file_that_disagrees_with_the_simulator_is_refused_before_anythin
 
 @pytest.mark.slow
 def test_acceptance_an_order_of_five_from_bins_of_ten(tmp_path):
-    summary = pick(tmp_path, load_deployment(PICK_DEPLOYMENT), "acc", order_items=5)
+    summary = pick(tmp_path, load_deployment(blob_deployment(PICK_DEPLOYMENT, tmp_path)), "acc", order_items=5)
     assert summary["objects_total"] == 20
     assert summary["order"]["delivered"] == 5 == summary["order"]["delivered_truth"]
     assert summary["state_matches_truth"] is True

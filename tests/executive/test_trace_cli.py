@@ -41,7 +41,8 @@ def test_a_run_writes_a_valid_trace_with_hal_calls_and_artifacts(small_run):
     crops = [a for a in arts if a["kind"] == "recognition"]
     perceived = [t for t in trace.ticks if any(b["key"] == "/task/heightmap" for b in t.blackboard)]
     assert len(affordance) == len(perceived) >= summary["objects_total"]
-    assert len(crops) == summary["recognitions"]
+    seen = [e["views_seen"] for e in trace.events if e["type"] == "recognition"]
+    assert len(seen) == summary["recognitions"] and len(crops) == sum(seen)  # one crop per camera that saw it
     for a in arts:
         assert "error" not in a and (small_run / a["path"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     keys = {b["key"] for t in trace.ticks for b in t.blackboard}

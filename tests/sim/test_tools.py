@@ -15,7 +15,7 @@ DOWN = (1.0, 0.0, 0.0, 0.0)
 
 @pytest.fixture
 def cell():
-    c = build_cell(load_deployment(DEFAULT_DEPLOYMENT), {"objects": 0, "seed": 1})
+    c = build_cell(load_deployment(DEFAULT_DEPLOYMENT), {"objects": 0, "seed": 1, "object_set": "blobs", "camera_noise": False})
     c.start()
     world = c.arm.world
     world.add_object(ObjectSpec("cube", data_path("cube_small.urdf"), 0.1, (0.8, 0.2, 0.2)), (0.0, 0.0, 0.03))

@@ -41,7 +41,7 @@ def cell_with():
     cells = []
 
     def make(spec: ObjectSpec, position, orientation):
-        cell = build_cell(load_deployment(DEFAULT_DEPLOYMENT), {"objects": 0, "seed": 1})
+        cell = build_cell(load_deployment(DEFAULT_DEPLOYMENT), {"objects": 0, "seed": 1, "object_set": "blobs", "camera_noise": False})
         cells.append(cell)
         world = cell.arm.world if hasattr(cell.arm, "world") else None
         cell.start()
