@@ -297,8 +297,9 @@ class Scale(Device):
     def stable_reading(self, timeout_s: float = 3.0, poll_s: float = 0.1) -> ScaleReading:
         """The first stable reading within `timeout_s` (the scale settles after a change
         and while nothing touches what it weighs); else the last reading, `stable` False,
-        for the caller to say so. Time passes through `_pause` (a real scale sleeps; the
-        sim's steps its world)."""
+        for the caller to say so. It polls every `poll_s` while the time waited, summed
+        in floating point, is under `timeout_s` (so up to one poll past it). Time passes
+        through `_pause` (a real scale sleeps; the sim's steps its world)."""
         if timeout_s < 0 or poll_s <= 0:
             raise ValueError(f"timeout_s must be >= 0 and poll_s > 0, got {timeout_s}, {poll_s}")
         waited = 0.0
