@@ -48,11 +48,16 @@ from sim.meshes import (
 from sim.pb import p
 
 #: Bump when what `prepare` writes changes: old caches are then ignored.
-PREP_VERSION = 5
+PREP_VERSION = 6
 #: Faces kept of a scanned mesh (the scans have 1,500 to 24,000).
 MAX_FACES = 2500
 #: Side of each material's tile in the texture atlas, pixels (the scans' frames are 640x480).
 ATLAS_TILE = (480, 360)
+#: Packaged goods collide as their convex hull: a decomposition of a thin scanned shell
+#: (a clamshell, a book) leaves finger-sized slots between its hulls that a real package
+#: does not have, and an opened jaw's finger stayed hooked in one. Irregular items
+#: (deformable, other: scissors, spoons, a brush) keep V-HACD's decomposition.
+CONVEX_TYPES = frozenset({"box", "book", "clamshell", "wrapped", "cylinder"})
 #: Product photo as a proxy's texture, pixels.
 PROXY_TEXTURE = 256
 #: V-HACD settings: at most 16 hulls (depth 4) of 32 vertices each keep contacts cheap:
@@ -135,9 +140,9 @@ def _build(item: ItemInfo, out: Path) -> None:
         mesh, texture = _proxy_visual(item)
     cv2.imwrite(files.texture, cv2.cvtColor(texture, cv2.COLOR_RGB2BGR))
     write_obj(mesh, files.visual, "texture.png")
-    if item.mesh:
+    if item.mesh and item.type not in CONVEX_TYPES:
         _convex_decomposition(files.visual, files.collision, str(out / "vhacd.log"))
-    else:
+    else:  # one mesh: pybullet collides a moving body with its convex hull
         write_obj(mesh, files.collision)
     Path(files.urdf).write_text(urdf_text(item.name, item.weight, "visual.obj",
                                           "collision.obj"))

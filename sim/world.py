@@ -29,6 +29,9 @@ PARK_POSITION = (3.0, 0.0, 0.6)
 #: Simulated seconds a tool change takes (the real cell flips its suction cup or swaps tools).
 TOOL_CHANGE_S = 1.0
 TOOLS = ("suction", "gripper")
+#: A bin's floor slab, metres below its inner floor: thick, so that fingers pressing a thin
+#: product down cannot push it through (a 1 cm slab let glue sticks tunnel out of the tote).
+BIN_FLOOR_THICKNESS = 0.04
 #: Times a product that bounced out of its bin while the scene was built is dropped again.
 DROP_RETRIES = 3
 #: (roll, pitch) that put each of a box's six faces down.
@@ -114,8 +117,9 @@ class SimWorld:
         cx, cy, cz = spec.center
         sx, sy = spec.size
         t, hgt = spec.wall_thickness, spec.wall_height
+        f = BIN_FLOOR_THICKNESS
         boxes = [  # (half extents, centre offset): floor, four walls
-            ((sx / 2 + t, sy / 2 + t, t / 2), (0, 0, -t / 2)),
+            ((sx / 2 + t, sy / 2 + t, f / 2), (0, 0, -f / 2)),
             ((t / 2, sy / 2 + t, hgt / 2), (-(sx / 2 + t / 2), 0, hgt / 2)),
             ((t / 2, sy / 2 + t, hgt / 2), (sx / 2 + t / 2, 0, hgt / 2)),
             ((sx / 2, t / 2, hgt / 2), (0, -(sy / 2 + t / 2), hgt / 2)),

@@ -50,7 +50,7 @@ def item_copy(tmp_path):
     """A private copy of three real items, to break."""
     if not ITEMS.is_dir():
         pytest.skip(f"ARC items not found at {ITEMS}")
-    for name in ("flashlight", "crayons", "mesh_cup"):
+    for name in ("flashlight", "crayons", "mesh_cup", "fiskars_scissors"):
         shutil.copytree(ITEMS / name, tmp_path / name, copy_function=shutil.copyfile)
         for root, dirs, files in os.walk(tmp_path / name):
             for d in dirs:
@@ -74,7 +74,7 @@ def test_a_broken_item_is_left_out_with_its_name_and_file(item_copy, caplog, dam
     damage(item_copy / "crayons")
     with caplog.at_level(logging.WARNING, logger="sim.arc_items"):
         items = read_items(item_copy)
-    assert sorted(items.items) == ["flashlight", "mesh_cup"]
+    assert sorted(items.items) == ["fiskars_scissors", "flashlight", "mesh_cup"]
     warning = " ".join(r.getMessage() for r in caplog.records)
     assert "item crayons" in warning and file in warning and message in warning
     with pytest.raises(ItemError, match="the scene needs crayons, which is left out") as info:
@@ -153,3 +153,13 @@ def test_ten_items_settle_inside_the_tote_in_seconds():
         assert color.reshape(-1, 3).std(axis=0).min() > 20  # textured products, not one flat colour
     finally:
         world.close()
+
+
+def test_packaged_goods_collide_as_one_hull_and_irregular_items_as_a_decomposition(item_copy, tmp_path):
+    items = read_items(item_copy)
+
+    def hulls(name: str) -> int:
+        with open(prepare(items.get(name), root=tmp_path / "cache").collision) as f:
+            return sum(1 for line in f if line.startswith("o "))
+    assert hulls("crayons") == 0  # a box: one mesh, which pybullet collides as its convex hull
+    assert 2 <= hulls("fiskars_scissors") <= 16  # V-HACD, capped
