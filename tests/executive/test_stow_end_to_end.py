@@ -139,7 +139,7 @@ def test_injected_camera_and_arm_faults_are_recovered_and_nothing_is_lost(tmp_pa
 
 
 FAULT_DEPLOYMENT = DEFAULT_DEPLOYMENT.parent / "sim-faults.toml"
-#: What the default demo (seed 7) must at least do; it measured 8 stowed and 9 recognized (README).
+#: What the default demo (seed 7) must at least do; it measured 9 stowed and 9 recognized (README).
 DEMO_MIN_STOWED = 6
 DEMO_MIN_RECOGNIZED = 6
 
