@@ -34,7 +34,8 @@ import numpy as np
 
 from perception.errors import PerceptionInputError
 from perception.geometry import validate_color, validate_mask
-from perception.types import RecognitionResult
+from perception.held import crop, held_object_mask
+from perception.types import CameraView, RecognitionResult
 
 HUE_BINS = 16
 SAT_BINS = 4
@@ -52,6 +53,8 @@ MASS_SIGMA = 0.01  # kg: scale noise plus catalogue error
 VISUAL_TEMPERATURE = 0.05  # a distance gap of 0.05 is a factor e in likelihood
 DOUBLE_PICK_RATIO = 1.5
 MASS_GATE_SIGMAS = 4.0  # an item further than this from the measured weight cannot be it
+#: A recognition view whose held-object mask is smaller than this is not used.
+MIN_OBJECT_PIXELS = 30
 
 
 # -------------------------------------------------------------------- descriptor
@@ -214,6 +217,23 @@ class ProductIndex:
 
 
 # ------------------------------------------------------------------- decision
+
+
+def held_view_distances(index: ProductIndex, views: Sequence[CameraView], tcp_world: np.ndarray,
+                        distances: dict[str, float], min_pixels: int = MIN_OBJECT_PIXELS) -> int:
+    """Merge the distances of the object held at `tcp_world`, seen in each view, into
+    `distances` (the smallest per item); returns how many views showed it (at least
+    `min_pixels` of mask, `perception.held.held_object_mask`)."""
+    seen = 0
+    for view in views:
+        mask = held_object_mask(view, tcp_world)
+        if int(mask.sum()) < min_pixels:
+            continue
+        seen += 1
+        image, m = crop(view.color, mask)
+        for name, d in index.distances(image, m).items():
+            distances[name] = min(d, distances.get(name, np.inf))
+    return seen
 
 
 def _check_inputs(visual_distance, measured_mass, masses, mass_sigma, visual_temperature, double_pick_ratio,

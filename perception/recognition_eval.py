@@ -9,8 +9,9 @@ a 1 g scale). Columns, as the paper's Table 3: accuracy of telling known from no
 (the answer's own known flag for a method without a recollection stage), top-1 on
 known items, on novel items, and on both ("mixed").
 
-Segmentation is the tree's own: `perception.held.held_object_mask` from depth and the
-tool centre point, at least `MIN_OBJECT_PIXELS` pixels per view.
+Segmentation and matching are the tree's own (`perception.recognition.held_view_distances`:
+`perception.held.held_object_mask` from depth and the tool centre point, at least
+`MIN_OBJECT_PIXELS` pixels per view, the smallest distance over the views).
 """
 from __future__ import annotations
 
@@ -22,12 +23,10 @@ import cv2
 import numpy as np
 
 from perception.errors import PerceptionInputError
-from perception.held import crop, held_object_mask
-from perception.recognition import ProductIndex, identify
+from perception.recognition import ProductIndex, held_view_distances, identify
 from perception.types import CameraView
 
 FORMAT = "pickfirst.recognition/1"
-MIN_OBJECT_PIXELS = 30
 
 
 @dataclass(frozen=True)
@@ -98,13 +97,7 @@ def load_samples(data: str | Path, split: str) -> list[Sample]:
 def colour_distances(index: ProductIndex, sample: Sample) -> dict[str, float]:
     """The tree's colour matcher: per item, the smallest distance over the sample's views."""
     out: dict[str, float] = {}
-    for view in sample.views:
-        mask = held_object_mask(view, sample.tcp)
-        if int(mask.sum()) < MIN_OBJECT_PIXELS:
-            continue
-        image, m = crop(view.color, mask)
-        for name, d in index.distances(image, m).items():
-            out[name] = min(d, out.get(name, np.inf))
+    held_view_distances(index, sample.views, sample.tcp, out)
     return out
 
 

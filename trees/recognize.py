@@ -4,15 +4,12 @@ from __future__ import annotations
 import numpy as np
 from py_trees.common import Status
 
-from perception.held import crop, held_object_mask
-from perception.recognition import identify
+from perception.recognition import held_view_distances, identify
 from trees.base import TaskBehaviour
 from hal.types import Pose
 from trees.motion import above, turned_about_z
 from trees.perceive import frame_to_view
 from trees.tools import carry
-
-MIN_OBJECT_PIXELS = 30
 
 
 class PresentToCameras(TaskBehaviour):
@@ -102,17 +99,7 @@ class Recognize(TaskBehaviour):
 
     def _look(self, frames, tcp, distances: dict[str, float]) -> int:
         """Merge each frame's visual distances into `distances` (min per item); returns the frames used."""
-        seen = 0
-        for frame in frames:
-            view = frame_to_view(frame)
-            mask = held_object_mask(view, tcp)
-            if int(mask.sum()) < MIN_OBJECT_PIXELS:
-                continue
-            seen += 1
-            image, m = crop(view.color, mask)
-            for name, d in self.task.recognizer.distances(image, m).items():
-                distances[name] = min(d, distances.get(name, np.inf))
-        return seen
+        return held_view_distances(self.task.recognizer, [frame_to_view(f) for f in frames], tcp, distances)
 
     def _present_again(self, turn: int, distances: dict[str, float]) -> int:
         """Turn the object a quarter more about the tool axis and look again."""
