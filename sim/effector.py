@@ -73,6 +73,7 @@ class Effector:
         self._held_offset: tuple = ((0, 0, 0), (0, 0, 0, 1))
         self.suction_on = False
         self.last_seal = SealResult(False, 0.0, "off")
+        self._sealed_at: np.ndarray | None = None  # where the cup was when its vacuum went on
         self.steps = 0
 
     # -- geometry -------------------------------------------------------------------
@@ -191,7 +192,7 @@ class Effector:
             return 0.0
         if self.held is not None:
             return self.last_seal.vacuum_kpa
-        at = getattr(self, "_sealed_at", None)
+        at = self._sealed_at
         if at is not None and float(np.linalg.norm(self.position - at)) <= PRESSED_TOLERANCE:
             return self.last_seal.vacuum_kpa
         return self.cup.open_vacuum_kpa

@@ -172,7 +172,8 @@ class SimWorld:
                                                   physicsClientId=self.client)
             self.step(90)
         for _ in range(DROP_RETRIES):
-            outside = [n for n, o in self.objects.items() if o.spec in specs and n not in self.contents(bin_spec.name)]
+            inside = set(self.contents(bin_spec.name))
+            outside = [n for n, o in self.objects.items() if o.spec in specs and n not in inside]
             if not outside:
                 break
             for name in outside:
@@ -335,10 +336,11 @@ class SimWorld:
             frontier = reached
         return sorted(inside[b] for b in resting)
 
-    def tool_touches(self, bin_name: str) -> bool:
+    def tool_touches(self, bin_name: str, contents: list[str] | None = None) -> bool:
         """Whether a tool (the cup, its rod or the jaws) presses on the bin or on what rests
-        in it (a scale under the bin feels it); what the tool holds does not count."""
-        resting = {self.objects[n].body for n in self.contents(bin_name)}
+        in it (a scale under the bin feels it); what the tool holds does not count.
+        `contents`: the bin's `contents()`, when the caller has them already."""
+        resting = {self.objects[n].body for n in (self.contents(bin_name) if contents is None else contents)}
         targets = resting | set(self.bin_bodies.get(bin_name, ()))
         for tool in (self.effector.body, self.effector.rod, self.jaws.body):
             for c in p.getContactPoints(bodyA=tool, physicsClientId=self.client):
@@ -362,10 +364,11 @@ class SimWorld:
         if held:
             self.last_held = held[0]
 
-    def bin_mass(self, bin_name: str) -> tuple[float, bool]:
-        """Total mass (kg) resting in a bin, and whether everything in it is still."""
+    def bin_mass(self, bin_name: str, contents: list[str] | None = None) -> tuple[float, bool]:
+        """Total mass (kg) resting in a bin, and whether everything in it is still.
+        `contents`: the bin's `contents()`, when the caller has them already."""
         total, still = 0.0, True
-        for name in self.contents(bin_name):
+        for name in self.contents(bin_name) if contents is None else contents:
             obj = self.objects[name]
             total += obj.spec.mass
             lin, _ = p.getBaseVelocity(obj.body, physicsClientId=self.client)

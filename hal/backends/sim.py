@@ -312,9 +312,10 @@ class SimScale(_SimDevice, Scale):
             raise DeviceFault(self.name, "configure", str(exc)) from exc
 
     def _gross(self) -> tuple[float, bool]:
-        kg, still = self.world.bin_mass(self.location)
+        contents = self.world.contents(self.location)  # one contact search for both questions
+        kg, still = self.world.bin_mass(self.location, contents)
         assert self._sensor is not None
-        return self._sensor.read(kg * 1000.0, self.world.time, self.world.tool_touches(self.location), still)
+        return self._sensor.read(kg * 1000.0, self.world.time, self.world.tool_touches(self.location, contents), still)
 
     def _reading(self) -> ScaleReading:
         grams, stable = self._gross()
