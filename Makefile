@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv items demo test test-slow system-deps bench affordance-table recognition-table clean
+.PHONY: venv items demo test test-slow system-deps bench affordance-table recognition-data recognition-table recognition-model clean
 
 venv: $(STAMP)
 
@@ -50,12 +50,32 @@ affordance-table: $(STAMP)
 	$(BIN)/pickfirst sim datagen --out $(AFFORDANCE_DATA) --split test --scenes 30 --seed 0 --workers 2 --overwrite
 	$(BIN)/pickfirst eval affordances --data $(AFFORDANCE_DATA) --split test --out runs/affordance-table
 
-# The recognition table (docs/recognition-data.md): held ARC items at the recognition
-# station against all 40 catalog items, the paper's Table 3 layout.
+# The recognition table (docs/recognition-data.md, docs/recognition-nets.md), from nothing: the
+# data set (test: held ARC items; train: known ARC items and the generated pool), every row
+# of the paper's Table 3 trained (the teacher first, each row from it), then all of them
+# against all 40 catalog items in the paper's layout. About 45 minutes on 2 CPU cores.
 RECOGNITION_DATA ?= runs/recognition-data
-recognition-table: $(STAMP) items
+RECOGNITION_MODELS ?= runs/recognition-models
+RECOGNITION_ROWS := two-stage ge two-stream siamese
+TRAIN_RECOGNITION = $(BIN)/pickfirst train recognition --data $(RECOGNITION_DATA) --seed 0
+recognition-data: $(STAMP) items
 	$(BIN)/pickfirst sim datagen --kind recognition --out $(RECOGNITION_DATA) --split test --samples-per-item 4 --seed 0 --overwrite --quiet
-	$(BIN)/pickfirst eval recognition --data $(RECOGNITION_DATA) --out runs/recognition-table
+	$(BIN)/pickfirst sim datagen --kind recognition --out $(RECOGNITION_DATA) --split train --samples-per-item 6 --pool-items 240 --seed 0 --overwrite --quiet
+
+recognition-table: recognition-data
+	$(TRAIN_RECOGNITION) --method nn --out $(RECOGNITION_MODELS)/nn.pt
+	for m in $(RECOGNITION_ROWS); do \
+	  $(TRAIN_RECOGNITION) --method $$m --teacher $(RECOGNITION_MODELS)/nn.pt --out $(RECOGNITION_MODELS)/$$m.pt || exit 1; \
+	done
+	$(BIN)/pickfirst eval recognition --data $(RECOGNITION_DATA) --out runs/recognition-table \
+	  $(foreach m,nn siamese two-stream ge two-stage,--model $(RECOGNITION_MODELS)/$(m).pt)
+
+# The model the tree uses by default (perception/models/recognition-two-stage.pt): the teacher and
+# the two-stage recognizer of the table, copied into the package. About 20 minutes on 2 CPU cores.
+recognition-model: recognition-data
+	$(TRAIN_RECOGNITION) --method nn --out $(RECOGNITION_MODELS)/nn.pt
+	$(TRAIN_RECOGNITION) --method two-stage --teacher $(RECOGNITION_MODELS)/nn.pt --out $(RECOGNITION_MODELS)/two-stage.pt
+	cp $(RECOGNITION_MODELS)/two-stage.pt perception/models/recognition-two-stage.pt
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

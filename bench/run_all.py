@@ -15,6 +15,7 @@ BENCHMARKS = [
     [sys.executable, str(HERE / "bench_heightmap.py")],
     [sys.executable, str(HERE / "bench_suction.py")],
     [sys.executable, str(HERE / "bench_grasp.py")],
+    [sys.executable, str(HERE / "bench_recognition.py")],
     [sys.executable, "-m", "bench.trace_overhead"],
 ]
 

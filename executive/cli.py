@@ -27,6 +27,7 @@ COMMANDS = [
     "executive.commands.hal",
     "executive.commands.sim",
     "executive.commands.eval",
+    "executive.commands.train",
 ]
 
 

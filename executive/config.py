@@ -81,9 +81,14 @@ class PerceptionConfig:
     empty_cells: int = 60  # fewer foreground heightmap cells than this: the source is empty (60 cells of 2 mm: 2.4 cm²)
     finger_margin: float = 0.004  # metres: a grasp's finger footprint is checked this much longer at each end
     floor_grasp_height: float = 0.008  # metres: a thin object this tall, fingers on the floor beside it (0 = off)
+    recognizer: str = "colour"  # "colour": the training-free matcher; else a trained model's method (docs/recognition-nets.md)
+    recognition_model: str = ""  # its model file, relative to the deployment file ("" = the model shipped for "two-stage")
 
     #: Fields that may be 0 (every other number must be positive).
     MAY_BE_ZERO = ("lip_margin_px", "finger_margin", "floor_grasp_height")
+    #: The values a text field may take (None: any text).
+    CHOICES = {"recognizer": ("colour", "nn", "siamese", "two-stream", "ge", "n-net", "k-net", "two-stage"),
+               "recognition_model": None}
 
 
 @dataclass
@@ -256,7 +261,7 @@ def parse_deployment(raw: dict[str, Any], path: Path) -> Deployment:
         raise r.fail("run.clock", "'sim' needs a device with role = 'ground_truth' (the simulator's clock)")
 
     planner = _settings(r, raw, "planner", PlannerConfig)
-    perception = _settings(r, raw, "perception", PerceptionConfig)
+    perception = _recognition_model(r, _settings(r, raw, "perception", PerceptionConfig))
 
     sections = {}
     for sec, spec in backend_sections.items():
@@ -267,6 +272,28 @@ def parse_deployment(raw: dict[str, Any], path: Path) -> Deployment:
     faults = _faults(r, raw, devices)
     return Deployment(path, name, description, run, safety, locations, present_point, tuple(rec_cams), devices,
                       planner, perception, sections, faults, raw)
+
+
+#: The model `recognizer = "two-stage"` uses when the deployment names none (docs/recognition-nets.md).
+SHIPPED_RECOGNITION_MODEL = Path(__file__).resolve().parents[1] / "perception" / "models" / "recognition-two-stage.pt"
+
+
+def _recognition_model(r: _Reader, perception: PerceptionConfig) -> PerceptionConfig:
+    """The model file of a learned recognizer, resolved against the deployment file's folder; it must exist."""
+    if perception.recognizer == "colour":
+        return perception
+    if perception.recognition_model:
+        path = Path(perception.recognition_model).expanduser()
+        if not path.is_absolute():
+            path = r.path.parent / path
+    elif perception.recognizer == "two-stage":
+        path = SHIPPED_RECOGNITION_MODEL
+    else:
+        raise r.fail("perception.recognition_model", f"recognizer {perception.recognizer!r} needs a model file "
+                                                     "(pickfirst train recognition --method ...)")
+    if not path.is_file():
+        raise r.fail("perception.recognition_model", f"no model file at {path}")
+    return dataclasses.replace(perception, recognition_model=str(path))
 
 
 def _faults(r: _Reader, raw: dict, devices: dict[str, DeviceConfig]) -> tuple[FaultSpec, ...]:
@@ -306,6 +333,9 @@ def _settings(r: _Reader, raw: dict, section: str, cls: type) -> Any:
     for name, f in fields.items():
         if f.type in (bool, "bool"):
             values[name] = r.get(table, name, section, bool, f.default)
+            continue
+        if f.type in (str, "str"):
+            values[name] = r.get(table, name, section, str, f.default, choices=getattr(cls, "CHOICES", {}).get(name))
             continue
         kind = float if f.type in (float, "float") else int
         zero_ok = name in getattr(cls, "MAY_BE_ZERO", ())

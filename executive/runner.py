@@ -12,6 +12,7 @@ budget, attempts exhausted, an exception): nothing is lost on a fault.
 """
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import json
 import logging
@@ -27,16 +28,17 @@ from py_trees.common import Status
 
 from executive.cell_builder import build_cell
 from executive.clock import Clock, SourceClock, WallClock
-from executive.config import Deployment
+from executive.config import ConfigError, Deployment
 from executive.goals import PickGoal, StowGoal
 from executive.pick_task import PickSetup, prepare_pick, write_final_locations
 from executive.planner import Planner
+from executive.recognizers import build_recognizer
 from executive.state import UNKNOWN, StateTracker
 from executive.trace import TraceRecorder
 from hal.cell import Cell
 from hal.faults import FaultRecord, inject
 from hal.interfaces import LifecycleState
-from perception.recognition import ProductIndex
+from perception.errors import PerceptionInputError
 from trees.base import clear_task_blackboard
 from trees.context import PerceptionSettings, TaskContext
 from trees.stow import TREES
@@ -160,8 +162,8 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
             where = f"{'?' if initial is None else len(initial)} objects in {source}"
         task = TaskContext(
             cell=cell.without_ground_truth(), planner=planner, clock=clock, budget_s=budget,
-            perception=PerceptionSettings(**deployment.perception.__dict__),
-            recognizer=ProductIndex([(it.name, it.images) for it in items]),
+            perception=_perception_settings(deployment),
+            recognizer=_recognizer(deployment, items),
             masses=masses, state=state, started_at=clock.now(), goal=goal,
             product_images={it.name: list(it.images) for it in items},
         )
@@ -219,6 +221,19 @@ def _write_viewer(run_dir: Path, html: Path | bool) -> Path | None:
         log.warning("trace viewer not written: %s", exc)
         return None
     return out
+
+
+def _perception_settings(deployment: Deployment) -> PerceptionSettings:
+    """The tree's perception settings: the deployment's, less what only the runner uses (the recognizer)."""
+    names = {f.name for f in dataclasses.fields(PerceptionSettings)}
+    return PerceptionSettings(**{k: v for k, v in deployment.perception.__dict__.items() if k in names})
+
+
+def _recognizer(deployment: Deployment, items) -> Any:
+    try:
+        return build_recognizer(deployment.perception, [(it.name, it.images) for it in items])
+    except PerceptionInputError as exc:  # a model file that is not what the deployment says
+        raise ConfigError(deployment.path, "perception.recognition_model", str(exc)) from exc
 
 
 def _task_clock(deployment: Deployment, cell: Cell) -> Clock:

@@ -173,6 +173,9 @@ def product_mask(image: np.ndarray, background_rgb: Sequence[int] | None = None,
 class ProductIndex:
     """Descriptors of every product image, for nearest-view matching of an observed crop."""
 
+    #: The distance scale `identify` reads these distances with (the tree passes it on).
+    temperature = VISUAL_TEMPERATURE
+
     def __init__(self, items: Sequence[tuple[str, Sequence[np.ndarray]]], background_rgb: Sequence[int] | None = None):
         """items: (name, product images) pairs; each image is (H, W, 3) uint8 RGB on a
         plain background (see `product_mask`)."""
@@ -214,6 +217,10 @@ class ProductIndex:
         """Per item, the smallest descriptor distance from the observed crop to its views."""
         f = features(image, mask)
         return {name: float(np.min(descriptor_distance(f, self._desc[name]))) for name in self._names}
+
+    def view_distances(self, views: Sequence[CameraView], tcp_world: np.ndarray, distances: dict[str, float]) -> int:
+        """The recognizer interface the tree uses (as `LearnedRecognizer`'s): `held_view_distances`."""
+        return held_view_distances(self, views, tcp_world, distances)
 
 
 # ------------------------------------------------------------------- decision

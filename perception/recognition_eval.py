@@ -16,6 +16,7 @@ Segmentation and matching are the tree's own (`perception.recognition.held_view_
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -79,9 +80,13 @@ def load_catalog(data: str | Path) -> list[CatalogItem]:
 
 
 def load_samples(data: str | Path, split: str) -> list[Sample]:
+    return list(iter_samples(data, split))
+
+
+def iter_samples(data: str | Path, split: str) -> Iterator[Sample]:
+    """The split's samples one at a time (a train split's images do not fit in memory)."""
     data = Path(data)
     cams = {c["name"]: c for c in _read_json(data / "cameras.json")}
-    out = []
     for s in _read_json(data / split / "samples.json"):
         views = []
         for name in s["views"]:
@@ -90,8 +95,7 @@ def load_samples(data: str | Path, split: str) -> list[Sample]:
             color = cv2.cvtColor(_read_image(base / f"{name}.color.png", cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
             depth = _read_image(base / f"{name}.depth.png", cv2.IMREAD_UNCHANGED).astype(np.float32) / 10000.0
             views.append(CameraView(color, depth, np.asarray(cam["K"], float), np.asarray(cam["cam_to_world"], float)))
-        out.append(Sample(s["id"], s["item"], bool(s["known"]), float(s["weight"]), np.asarray(s["tcp"], float), views))
-    return out
+        yield Sample(s["id"], s["item"], bool(s["known"]), float(s["weight"]), np.asarray(s["tcp"], float), views)
 
 
 def colour_distances(index: ProductIndex, sample: Sample) -> dict[str, float]:
@@ -101,44 +105,100 @@ def colour_distances(index: ProductIndex, sample: Sample) -> dict[str, float]:
     return out
 
 
-def table3(data: str | Path, split: str = "test", weight_sigma_g: float = 1.4, seed: int = 0) -> dict:
-    """The colour matcher's rows (visual only, and with the weight) in Table 3's layout."""
+#: Row names of each trained method, in the paper's Table 3 order (a two-stage file gives three rows).
+MODEL_ROWS = {
+    "nn": [("n", "Nearest neighbour (frozen features)")],
+    "siamese": [("n", "Siamese (shared weights)")],
+    "two-stream": [("n", "Two-stream")],
+    "ge": [("n", "Two-stream + GE")],
+    "n-net": [("n", "Two-stream + GE + MP (N-net)")],
+    "k-net": [("n", "N-net + AC (K-net)")],
+    "two-stage": [("n", "Two-stream + GE + MP (N-net)"), ("k", "N-net + AC (K-net)"),
+                  (None, "Two-stage K-net + N-net")],
+}
+
+
+def table3(data: str | Path, split: str = "test", weight_sigma_g: float = 1.4, seed: int = 0,
+           models: Sequence[str | Path] = (), device: str = "cpu") -> dict:
+    """Table 3's rows on the split: the colour matcher, then each model file's rows;
+    every row visual only and with the weight."""
+    from perception.object_crops import held_crops
+    from perception.recognition_model import LearnedRecognizer, load_model_record
+
     catalog = load_catalog(data)
-    samples = load_samples(data, split)
-    wanted = {s.item for s in samples}
+    meta = _read_json(Path(data) / split / "samples.json")
+    wanted = {s["item"] for s in meta}
     candidates = [c for c in catalog if c.source == "arc"] if split == "test" else \
         [c for c in catalog if c.name in wanted]
     known_flag = {c.name: c.known for c in candidates}
     masses = {c.name: c.weight for c in candidates}
-    index = ProductIndex([(c.name, c.images) for c in candidates])
+    items = [(c.name, c.images) for c in candidates]
+    index = ProductIndex(items)
+    learned: list[tuple[str, LearnedRecognizer]] = []
+    for path in models:
+        record = load_model_record(path)
+        for key, label in MODEL_ROWS[record["method"]]:
+            rec = LearnedRecognizer(_only_net(record, key), device, str(path))
+            rec.index(items)
+            learned.append((label, rec))
     rng = np.random.default_rng(seed)
-    rows = {"colour histogram": [], "colour histogram + weight": []}
+    rows: dict[str, list] = {"colour histogram": [], "colour histogram + weight": []}
+    said: dict[str, list] = {k: [] for k in rows}
+    for label, _ in learned:
+        for k in (label, label + " + weight"):
+            rows[k], said[k] = [], []
     unseen = 0
-    for s in samples:
+    truth, known = [], []
+    for s in iter_samples(data, split):
+        truth.append(s.item)
+        known.append(s.known)
+        measured = s.weight + rng.normal(0.0, weight_sigma_g / 1000.0)
         dist = colour_distances(index, s)
         if not dist:
             unseen += 1
-        measured = s.weight + rng.normal(0.0, weight_sigma_g / 1000.0)
         visual = identify(dist, None, None) if dist else None
         fused = identify(dist, measured, masses)
-        rows["colour histogram"].append(visual.name if visual is not None else None)
-        rows["colour histogram + weight"].append(fused.name)
-    table = {"split": split, "samples": len(samples), "candidates": len(candidates),
-             "samples_without_a_view": unseen, "weight_sigma_g": weight_sigma_g, "rows": {}}
-    truth = [s.item for s in samples]
-    known = np.array([s.known for s in samples])
+        _put(rows, said, "colour histogram", visual.name if visual else None, known_flag)
+        _put(rows, said, "colour histogram + weight", fused.name, known_flag)
+        crops: dict[int, list] = {}
+        for label, rec in learned:
+            if rec.image_size not in crops:
+                crops[rec.image_size] = held_crops(s.views, s.tcp, rec.image_size)
+            ans = rec.answer(crops[rec.image_size])
+            _put(rows, said, label, ans.name, known_flag, ans.known)
+            fused = identify(ans.distances, measured, masses, visual_temperature=rec.temperature)
+            _put(rows, said, label + " + weight", fused.name, known_flag,
+                 ans.known if rec.two_stage else None)
+    table = {"split": split, "samples": len(truth), "candidates": len(candidates),
+             "samples_without_a_view": unseen, "weight_sigma_g": weight_sigma_g,
+             "models": [str(m) for m in models], "rows": {}}
+    known_a = np.array(known, bool)
     for method, answers in rows.items():
-        right = np.array([a == t for a, t in zip(answers, truth)])
-        said_known = np.array([known_flag.get(a, False) if a is not None else False for a in answers])
+        right = np.array([a == t for a, t in zip(answers, truth)], bool)
+        said_known = np.array(said[method], bool)
         table["rows"][method] = {
-            "known_vs_novel": _pct(said_known == known),
-            "known": _pct(right[known]),
-            "novel": _pct(right[~known]),
+            "known_vs_novel": _pct(said_known == known_a),
+            "known": _pct(right[known_a]),
+            "novel": _pct(right[~known_a]),
             "mixed": _pct(right),
-            "counts": {"known": [int(right[known].sum()), int(known.sum())],
-                       "novel": [int(right[~known].sum()), int((~known).sum())]},
+            "counts": {"known": [int(right[known_a].sum()), int(known_a.sum())],
+                       "novel": [int(right[~known_a].sum()), int((~known_a).sum())]},
         }
     return table
+
+
+def _only_net(record: dict, key: str | None) -> dict:
+    """The record with one of its nets (key "n" or "k") as its only one; None: as it is."""
+    if key is None or key not in record["nets"]:
+        return record
+    return {**record, "nets": {"n": record["nets"][key]}, "recollection": None}
+
+
+def _put(rows: dict, said: dict, method: str, answer: str | None, known_flag: dict, called_known: bool | None = None):
+    rows[method].append(answer)
+    if called_known is None:  # no recollection stage: the answer's own flag
+        called_known = known_flag.get(answer, False) if answer is not None else False
+    said[method].append(bool(called_known))
 
 
 def _pct(values: np.ndarray) -> float | None:

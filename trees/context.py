@@ -114,7 +114,7 @@ class TaskContext:
     budget_s: float
     perception: PerceptionSettings = field(default_factory=PerceptionSettings)
     motion: MotionSettings = field(default_factory=MotionSettings)
-    recognizer: Any = None  # perception.recognition.ProductIndex, built by the runner
+    recognizer: Any = None  # view_distances + temperature: ProductIndex or LearnedRecognizer (executive.recognizers)
     masses: dict[str, float] = field(default_factory=dict)  # catalog weights, kg
     state: StateLike | None = None  # what is where; None: not tracked
     goal: GoalLike | None = None  # what the task wants; None: stow from the cell's source

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 from py_trees.common import Status
 
-from perception.recognition import held_view_distances, identify
+from perception.recognition import identify
 from trees.base import TaskBehaviour
 from hal.types import Pose
 from trees.motion import above, turned_about_z
@@ -61,12 +61,13 @@ class Recognize(TaskBehaviour):
             return Status.FAILURE
         allowed = self._candidates()
         masses = self.candidate_masses()
-        result = identify(self._among(distances, allowed), measured, masses)
+        temperature = self.task.recognizer.temperature
+        result = identify(self._among(distances, allowed), measured, masses, visual_temperature=temperature)
         presentations, method = 1, "images and weight"
         while self._ambiguous(result) and presentations < self.PRESENTATIONS:
             seen += self._present_again(presentations, distances)
             presentations += 1
-            result = identify(self._among(distances, allowed), measured, masses)
+            result = identify(self._among(distances, allowed), measured, masses, visual_temperature=temperature)
         if self._ambiguous(result) and measured is not None:
             top = [n for n, _ in result.candidates[:self.WEIGHT_CANDIDATES] if n in masses]
             by_weight = identify({}, measured, {n: masses[n] for n in top})
@@ -98,8 +99,10 @@ class Recognize(TaskBehaviour):
         return result.name is None or result.confidence < self.AMBIGUOUS
 
     def _look(self, frames, tcp, distances: dict[str, float]) -> int:
-        """Merge each frame's visual distances into `distances` (min per item); returns the frames used."""
-        return held_view_distances(self.task.recognizer, [frame_to_view(f) for f in frames], tcp, distances)
+        """Merge each frame's visual distances into `distances` (min per item); returns the frames used.
+        All the cameras' views of one presentation go to the recognizer together (a
+        learned one embeds them in one batch and fuses them)."""
+        return self.task.recognizer.view_distances([frame_to_view(f) for f in frames], tcp, distances)
 
     def _present_again(self, turn: int, distances: dict[str, float]) -> int:
         """Turn the object a quarter more about the tool axis and look again."""

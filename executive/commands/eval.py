@@ -2,7 +2,7 @@
 `pickfirst eval recognition`: the recognizers against a recognition data set (Table 3).
 
     pickfirst eval affordances --data DIR [--split test] [--out DIR] [--quiet]
-    pickfirst eval recognition --data DIR [--split test] [--weight-sigma G] [--out DIR]
+    pickfirst eval recognition --data DIR [--split test] [--weight-sigma G] [--model FILE ...] [--out DIR]
 
 Scores the suction and grasp baselines of `perception` on every scene of DIR/<split>
 (perception.evaluation), prints the paper's Table 2 layout as Markdown (precision of
@@ -40,6 +40,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     rec.add_argument("--split", default="test", help="split to evaluate (default test)")
     rec.add_argument("--weight-sigma", type=float, default=1.4,
                      help="grams of noise on the weighed item, as a scale delta (default 1.4)")
+    rec.add_argument("--model", type=Path, action="append", default=[],
+                     help="a trained model file (pickfirst train recognition); repeat for several; its rows follow the colour matcher's")
+    rec.add_argument("--device", default="cpu", help="where the models run: cpu, cuda (default cpu)")
     rec.add_argument("--out", type=Path, help="write table.md and table.json here")
     rec.set_defaults(func=cmd_recognition)
 
@@ -76,7 +79,7 @@ def cmd_recognition(args: argparse.Namespace) -> int:
     from perception.recognition_eval import markdown, table3
 
     try:
-        table = table3(args.data, args.split, weight_sigma_g=args.weight_sigma)
+        table = table3(args.data, args.split, weight_sigma_g=args.weight_sigma, models=args.model, device=args.device)
     except (FileNotFoundError, KeyError, PerceptionInputError) as exc:
         print(f"pickfirst: eval recognition: {exc}", file=sys.stderr)
         return EXIT_DATA

@@ -49,6 +49,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     help="affordances (default): suction and grasp labels; recognition: held items and the catalog")
     dg.add_argument("--samples-per-item", type=positive_int, default=4,
                     help="recognition: presentations per item (default 4)")
+    dg.add_argument("--known-samples-per-item", type=positive_int,
+                    help="recognition, train split: presentations per known ARC item (default: --samples-per-item)")
     dg.add_argument("--pool-items", type=non_negative_int, default=200,
                     help="recognition: generated products in the train split (default 200)")
     dg.add_argument("--scenes", type=non_negative_int, default=10, help="scenes per split (default 10)")
@@ -153,7 +155,8 @@ def _recognition_datagen(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     say = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     try:
-        config = RecognitionConfig(samples_per_item=args.samples_per_item, pool_items=args.pool_items, seed=args.seed)
+        config = RecognitionConfig(samples_per_item=args.samples_per_item, pool_items=args.pool_items, seed=args.seed,
+                                   known_samples_per_item=args.known_samples_per_item)
         meta = generate(args.out, splits, config, overwrite=args.overwrite, progress=say)
     except (ValueError, FileExistsError, ItemError) as exc:
         print(f"pickfirst: sim datagen: {exc}", file=sys.stderr)

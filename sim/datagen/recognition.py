@@ -51,12 +51,15 @@ ROD_LENGTH = 0.34
 class RecognitionConfig:
     samples_per_item: int = 4
     pool_items: int = 200
+    known_samples_per_item: int | None = None  # train split, ARC items: this many instead (None: samples_per_item)
     image_size: int = 160  # product images
     seed: int = 0
 
     def __post_init__(self) -> None:
         if self.samples_per_item < 1:
             raise ValueError(f"samples_per_item must be >= 1, got {self.samples_per_item}")
+        if self.known_samples_per_item is not None and self.known_samples_per_item < 1:
+            raise ValueError(f"known_samples_per_item must be >= 1, got {self.known_samples_per_item}")
         if self.pool_items < 0:
             raise ValueError(f"pool_items must be >= 0, got {self.pool_items}")
 
@@ -109,8 +112,11 @@ def generate(out: str | Path, splits: list[str], config: RecognitionConfig, item
     for split in splits:
         samples = []
         rng = np.random.default_rng([config.seed, SPLITS.index(split)])
-        for n, (spec, _) in enumerate(per_split[split]):
-            samples += _item_samples(out / split, spec, cams, station, rng, config.samples_per_item, len(samples))
+        for n, (spec, source) in enumerate(per_split[split]):
+            count = config.samples_per_item
+            if split == "train" and source == "arc" and config.known_samples_per_item is not None:
+                count = config.known_samples_per_item
+            samples += _item_samples(out / split, spec, cams, station, rng, count, len(samples))
             if progress:
                 progress(f"recognition {split}: {spec.name} [{n + 1}/{len(per_split[split])}]")
         _write_json(out / split / "samples.json", samples)
@@ -119,6 +125,7 @@ def generate(out: str | Path, splits: list[str], config: RecognitionConfig, item
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {"format": FORMAT, "splits": {}}
     meta["splits"].update(counts)
     meta["settings"] = {"samples_per_item": config.samples_per_item, "pool_items": config.pool_items,
+                        "known_samples_per_item": config.known_samples_per_item,
                         "image_size": config.image_size, "seed": config.seed}
     _write_json(meta_path, meta)
     return meta

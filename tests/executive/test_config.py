@@ -123,3 +123,23 @@ def test_faults_are_declared_per_device_and_checked(tmp_path):
         with pytest.raises(ConfigError) as info:
             load_deployment(write(tmp_path, SIM + text))
         assert info.value.key == key and expected in info.value.expected
+
+
+def test_recognizer_and_its_model_file(tmp_path):
+    from executive.config import SHIPPED_RECOGNITION_MODEL
+
+    dep = load_deployment(write(tmp_path, SIM + '\n[perception]\nrecognizer = "colour"\n'))
+    assert dep.perception.recognizer == "colour"
+    with pytest.raises(ConfigError, match=r"perception.recognizer: expected one of 'colour', .*'two-stage', got 'cnn'"):
+        load_deployment(write(tmp_path, SIM + '\n[perception]\nrecognizer = "cnn"\n'))
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "mine.pt").write_bytes(b"x")
+    dep = load_deployment(write(tmp_path, SIM + '\n[perception]\nrecognizer = "n-net"\nrecognition_model = "models/mine.pt"\n'))
+    assert dep.perception.recognition_model == str(tmp_path / "models" / "mine.pt")  # beside the deployment file
+    with pytest.raises(ConfigError, match=r"perception.recognition_model: no model file at .*missing.pt"):
+        load_deployment(write(tmp_path, SIM + '\n[perception]\nrecognizer = "n-net"\nrecognition_model = "missing.pt"\n'))
+    with pytest.raises(ConfigError, match=r"perception.recognition_model: recognizer 'n-net' needs a model file"):
+        load_deployment(write(tmp_path, SIM + '\n[perception]\nrecognizer = "n-net"\n'))
+    if SHIPPED_RECOGNITION_MODEL.is_file():
+        dep = load_deployment(write(tmp_path, SIM + '\n[perception]\nrecognizer = "two-stage"\n'))
+        assert dep.perception.recognition_model == str(SHIPPED_RECOGNITION_MODEL)

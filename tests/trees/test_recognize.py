@@ -7,6 +7,7 @@ from py_trees.common import Status
 from hal.cell import RecognitionStationInfo
 from hal.interfaces import RGBDCamera
 from hal.types import Intrinsics, RGBDFrame
+from perception.recognition import VISUAL_TEMPERATURE, held_view_distances
 from trees.recognize import Recognize
 
 UP = np.array([[1.0, 0, 0, 0.6], [0, 1.0, 0, 0.0], [0, 0, 1.0, 0.08], [0, 0, 0, 1]])  # at z 0.08, looking up
@@ -36,10 +37,16 @@ class UpCamera(RGBDCamera):
 
 
 class ScriptedRecognizer:
-    """Visual distances per look, in order; the last one repeats."""
+    """Visual distances per look, in order; the last one repeats (the recognizer interface
+    of perception.recognition.ProductIndex: view_distances and temperature)."""
+
+    temperature = VISUAL_TEMPERATURE
 
     def __init__(self, looks):
         self.looks, self.calls = looks, 0
+
+    def view_distances(self, views, tcp_world, distances):
+        return held_view_distances(self, views, tcp_world, distances)
 
     def distances(self, image, mask):
         look = self.looks[min(self.calls, len(self.looks) - 1)]
