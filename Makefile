@@ -60,7 +60,7 @@ RECOGNITION_ROWS := two-stage ge two-stream siamese
 TRAIN_RECOGNITION = $(BIN)/pickfirst train recognition --data $(RECOGNITION_DATA) --seed 0
 recognition-data: $(STAMP) items
 	$(BIN)/pickfirst sim datagen --kind recognition --out $(RECOGNITION_DATA) --split test --samples-per-item 4 --seed 0 --overwrite --quiet
-	$(BIN)/pickfirst sim datagen --kind recognition --out $(RECOGNITION_DATA) --split train --samples-per-item 6 --pool-items 240 --seed 0 --overwrite --quiet
+	$(BIN)/pickfirst sim datagen --kind recognition --out $(RECOGNITION_DATA) --split train --samples-per-item 4 --known-samples-per-item 30 --pool-items 1000 --seed 0 --overwrite --quiet
 
 recognition-table: recognition-data
 	$(TRAIN_RECOGNITION) --method nn --out $(RECOGNITION_MODELS)/nn.pt

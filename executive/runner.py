@@ -171,7 +171,9 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
         tree = py_trees.trees.BehaviourTree(TREES[options.task]())
         header = {"deployment": {"path": str(deployment.path), "name": deployment.name},
                   "task": {"kind": options.task, "budget_s": budget, "seed": options.seed, "objects": options.objects},
-                  "run_id": run_id}
+                  "run_id": run_id,
+                  "recognizer": {"kind": deployment.perception.recognizer,
+                                 "model": deployment.perception.recognition_model or None}}
         if pick is not None:
             header["task"].update(task_files=str(pick.files), order=pick.targets)
         recorder = TraceRecorder(run_dir / "trace.jsonl", tree, header, clock, artifacts=True)

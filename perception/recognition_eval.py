@@ -11,7 +11,10 @@ known items, on novel items, and on both ("mixed").
 
 Segmentation and matching are the tree's own (`perception.recognition.held_view_distances`:
 `perception.held.held_object_mask` from depth and the tool centre point, at least
-`MIN_OBJECT_PIXELS` pixels per view, the smallest distance over the views).
+`MIN_OBJECT_PIXELS` pixels per view, the smallest distance over the views). Trained
+model files (`models`) add their rows after the colour matcher's (`MODEL_ROWS`: a
+two-stage file gives its N-net, its K-net and both stages), through
+`perception.recognition_model.LearnedRecognizer`, as the tree uses them.
 """
 from __future__ import annotations
 

@@ -58,13 +58,14 @@ class TrainConfig:
     width: int = 16
     image_size: int = 96
     batch: int = 48
-    teacher_steps: int = 1500
-    steps: int = 1500  # per trained observed stream
+    teacher_steps: int = 3000
+    steps: int = 3000  # per trained observed stream
     lr: float = 1e-3
     seed: int = 0
     device: str = "cpu"
     product_weights: str | None = None  # a torchvision ResNet state_dict file for the product stream
     teacher: str | None = None  # a model file whose product stream is the teacher (skip training one)
+    known_fraction: float = 0.5  # K-net: share of each batch's anchors drawn from the known ARC items
     checkpoint_every: int = 200
     validate_every: int = 250
 
@@ -74,6 +75,8 @@ class TrainConfig:
         for name in ("batch", "teacher_steps", "steps", "image_size", "checkpoint_every", "validate_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 <= self.known_fraction <= 1.0:
+            raise ValueError(f"known_fraction must be in [0, 1], got {self.known_fraction}")
         if self.image_size < 32:
             raise ValueError(f"image_size must be >= 32, got {self.image_size}")
         if self.product_weights and self.teacher:
@@ -218,8 +221,15 @@ class Trainer:
             table = _padded(embed(net.product, self.crops.products, self.device))
         n_train = len(self.train_ids)
 
+        # K-net is the specialist of the known items: a share of its anchors comes from the
+        # real known items whatever the pool's size; every other stream samples all identities.
+        real = np.flatnonzero([self.crops.sources[i] == "arc" for i in self.train_ids])
+        n_real = int(round(c.known_fraction * c.batch)) if len(real) and aux else 0
+
         def loss(runner, rng, gen):
             pick = rng.integers(n_train, size=c.batch)
+            if n_real:  # a share of the anchors from the real known items, whatever the pool's size
+                pick[:n_real] = real[rng.integers(len(real), size=n_real)]
             ids = self.train_ids[pick]
             other = self.train_ids[(pick + rng.integers(1, n_train, size=c.batch)) % n_train]
             views = np.asarray([self.views_of[i][rng.integers(len(self.views_of[i]))] for i in ids])
@@ -262,8 +272,12 @@ class Trainer:
         d, samples = self._val_distances(net)
         right = d.argmin(axis=1) == self.crops.sample_item[samples]
         nk = len(self.val.known_samples)
-        return {"val_known": 100.0 * float(right[:nk].mean()) if nk else 0.0,
-                "val_novel": 100.0 * float(right[nk:].mean()) if len(right) > nk else 0.0}
+        arc = np.asarray([self.crops.sources[self.crops.sample_item[s]] == "arc" for s in samples[:nk]], bool)
+        out = {"val_known": 100.0 * float(right[:nk].mean()) if nk else 0.0,
+               "val_novel": 100.0 * float(right[nk:].mean()) if len(right) > nk else 0.0}
+        if arc.any():  # the known ARC items alone (the rest of the known are pool products)
+            out["val_arc"] = 100.0 * float(right[:nk][arc].mean())
+        return out
 
     def _temperature(self, d: np.ndarray, truth: np.ndarray) -> float:
         """The distance temperature that maximises the validation log-likelihood of the true item."""

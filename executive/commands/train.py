@@ -40,6 +40,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     rec.add_argument("--image-size", type=int, default=d.image_size, help=f"crop size in pixels (default {d.image_size})")
     rec.add_argument("--batch", type=int, default=d.batch, help=f"anchors per step and process (default {d.batch})")
     rec.add_argument("--lr", type=float, default=d.lr, help=f"learning rate (default {d.lr})")
+    rec.add_argument("--known-fraction", type=float, default=d.known_fraction,
+                     help=f"K-net: share of each batch from the known ARC items (default {d.known_fraction})")
     rec.add_argument("--product-weights", help="torchvision ResNet state_dict file (ImageNet) for the product stream")
     rec.add_argument("--teacher", help="a model file whose product stream to use as the teacher (skips training one)")
     rec.add_argument("--device", default=d.device, help="cpu, cuda or cuda:N (default cpu)")
@@ -56,6 +58,7 @@ def cmd_recognition(args: argparse.Namespace) -> int:
     try:
         config = TrainConfig(method=args.method, depth=args.depth, width=args.width, image_size=args.image_size,
                              batch=args.batch, teacher_steps=args.teacher_steps, steps=args.steps, lr=args.lr,
+                             known_fraction=args.known_fraction,
                              seed=args.seed, device=args.device, product_weights=args.product_weights,
                              teacher=args.teacher)
         trainer = Trainer(args.data, config, args.out, args.checkpoints, resume=args.resume, quiet=args.quiet,

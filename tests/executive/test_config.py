@@ -140,6 +140,5 @@ def test_recognizer_and_its_model_file(tmp_path):
         load_deployment(write(tmp_path, SIM + '\n[perception]\nrecognizer = "n-net"\nrecognition_model = "missing.pt"\n'))
     with pytest.raises(ConfigError, match=r"perception.recognition_model: recognizer 'n-net' needs a model file"):
         load_deployment(write(tmp_path, SIM + '\n[perception]\nrecognizer = "n-net"\n'))
-    if SHIPPED_RECOGNITION_MODEL.is_file():
-        dep = load_deployment(write(tmp_path, SIM + '\n[perception]\nrecognizer = "two-stage"\n'))
-        assert dep.perception.recognition_model == str(SHIPPED_RECOGNITION_MODEL)
+    dep = load_deployment(write(tmp_path, SIM + '\n[perception]\nrecognizer = "two-stage"\n'))
+    assert dep.perception.recognition_model == str(SHIPPED_RECOGNITION_MODEL)  # the model in the package

@@ -85,6 +85,21 @@ def test_cli_run_prints_a_json_summary_and_writes_the_run(tmp_path):
     assert "pickfirst: stow run" in proc.stderr and "pybullet build time" not in proc.stderr
 
 
+def test_the_learned_two_stage_recognizer_runs_in_the_tree(tmp_path):
+    """[perception] recognizer = "two-stage" with the shipped model: ARC items recognized
+    by the networks (all four cameras fused) and the weight; the trace says which."""
+    text = DEFAULT_DEPLOYMENT.read_text() + '\n[perception]\nrecognizer = "two-stage"\n'
+    path = tmp_path / "learned.toml"
+    path.write_text(text)
+    summary, _ = stow(tmp_path, seed=3, objects=3, run_id="learned", deployment=path)
+    header = read_trace(tmp_path / "learned" / "trace.jsonl")[0]
+    assert header["recognizer"]["kind"] == "two-stage" and header["recognizer"]["model"].endswith(".pt")
+    events = [r for r in read_trace(tmp_path / "learned" / "trace.jsonl") if r.get("type") == "recognition"]
+    assert summary["recognitions"] == len(events) >= 2
+    assert all(e["views_seen"] >= 2 for e in events)  # several cameras, fused
+    assert summary["recognition_correct"] >= len(events) - 1
+
+
 def test_budget_spent_finishes_cleanly_and_lists_what_remains(tmp_path):
     dep = load_deployment(blob_deployment(DEFAULT_DEPLOYMENT, tmp_path))
     summary = run_stow(dep, RunOptions(seed=3, objects=4, budget_s=5.0, runs_dir=tmp_path, run_id="r"),

@@ -200,3 +200,14 @@ def test_the_runner_builds_what_the_deployment_names(two_stage, caplog):
     assert learned.names == ["red"] and learned.two_stage
     with pytest.raises(PerceptionInputError, match="a 'two-stage' model, not the 'n-net'"):
         build_recognizer(SimpleNamespace(recognizer="n-net", recognition_model=str(two_stage)), items)
+
+
+def test_the_shipped_model_is_small_and_knows_the_known_arc_items():
+    from executive.config import SHIPPED_RECOGNITION_MODEL
+
+    record = load_model_record(SHIPPED_RECOGNITION_MODEL)
+    assert record["method"] == "two-stage" and SHIPPED_RECOGNITION_MODEL.stat().st_size < 6_000_000
+    from sim.arc_items import KNOWN_ITEMS, NOVEL_ITEMS
+
+    known = set(record["known"])
+    assert set(KNOWN_ITEMS) <= known and not set(NOVEL_ITEMS) & known  # no novel item was ever trained on

@@ -1,0 +1,1 @@
+"""Trained model files shipped with pickfirst (docs/recognition-nets.md says how each was made)."""
