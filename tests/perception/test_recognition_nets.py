@@ -126,3 +126,14 @@ def test_augmentation_keeps_the_grey_background_and_is_repeatable():
     corner = a[:, :, :3, :3]  # background stays near grey (gain and noise move it a little)
     grey = normalise(torch.full((1, 1, 1, 3), 128, dtype=torch.uint8))
     assert (corner - grey).abs().max() < 1.5
+
+
+def test_training_settings_are_checked():
+    from perception.recognition_training import TrainConfig
+
+    with pytest.raises(ValueError, match="method must be one of"):
+        TrainConfig(method="resnet")
+    with pytest.raises(ValueError, match="known_fraction must be in"):
+        TrainConfig(known_fraction=1.5)
+    with pytest.raises(ValueError, match="not both"):
+        TrainConfig(product_weights="a.pth", teacher="b.pt")
