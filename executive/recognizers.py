@@ -9,7 +9,6 @@ product image that cannot be used leaves its item out of recognition with a warn
 """
 from __future__ import annotations
 
-import logging
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -20,8 +19,6 @@ import numpy as np
 from perception.errors import PerceptionInputError
 from perception.recognition import ProductIndex
 from perception.recognition_model import LearnedRecognizer
-
-log = logging.getLogger(__name__)
 
 
 def feature_cache() -> Path:
@@ -46,18 +43,4 @@ def build_recognizer(settings: Any, items: Sequence[tuple[str, Sequence[np.ndarr
 
 def colour_index(items: Sequence[tuple[str, Sequence[np.ndarray]]]) -> ProductIndex:
     """A ProductIndex of every usable product image; unusable ones are skipped with a warning."""
-    usable = []
-    for name, images in items:
-        good = []
-        for k, img in enumerate(images):
-            try:
-                ProductIndex([(name, [img])])
-            except PerceptionInputError as exc:
-                log.warning("catalog item %s: product image %d unusable (%s); skipped", name, k, exc)
-                continue
-            good.append(img)
-        if good:
-            usable.append((name, good))
-        else:
-            log.warning("catalog item %s: no usable product image; left out of recognition", name)
-    return ProductIndex(usable)
+    return ProductIndex(items, skip_unusable=True)

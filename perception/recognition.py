@@ -26,6 +26,7 @@ Distance (`descriptor_distance`): (chi2 + 0.25 x mean |shape difference|) / 1.25
 """
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Mapping, Sequence
 
@@ -37,6 +38,7 @@ from perception.geometry import validate_color, validate_mask
 from perception.held import crop, held_object_mask
 from perception.types import CameraView, RecognitionResult
 
+log = logging.getLogger(__name__)
 HUE_BINS = 16
 SAT_BINS = 4
 VALUE_BINS = 4
@@ -176,11 +178,16 @@ class ProductIndex:
     #: The distance scale `identify` reads these distances with (the tree passes it on).
     temperature = VISUAL_TEMPERATURE
 
-    def __init__(self, items: Sequence[tuple[str, Sequence[np.ndarray]]], background_rgb: Sequence[int] | None = None):
+    def __init__(self, items: Sequence[tuple[str, Sequence[np.ndarray]]], background_rgb: Sequence[int] | None = None,
+                 skip_unusable: bool = False):
         """items: (name, product images) pairs; each image is (H, W, 3) uint8 RGB on a
-        plain background (see `product_mask`)."""
+        plain background (see `product_mask`). An unusable image (not such an array, or
+        no product on its backdrop) raises PerceptionInputError; with `skip_unusable` it
+        is skipped with a warning instead, and an item with no image left is left out
+        (named in `left_out`), as a run must go on with a corrupt catalog image."""
         self._names: list[str] = []
         self._desc: dict[str, np.ndarray] = {}
+        self.left_out: list[str] = []
         if isinstance(items, (str, bytes)) or not isinstance(items, Sequence) or len(items) == 0:
             raise PerceptionInputError("items: expected a non-empty sequence of (name, images) pairs")
         for k, entry in enumerate(items):
@@ -195,15 +202,27 @@ class ProductIndex:
                 raise PerceptionInputError(f"items[{k}] ({name!r}): expected at least one product image")
             rows = []
             for j, img in enumerate(images):
-                img = validate_color(img, name=f"items[{k}] ({name!r}) image {j}")
-                mask = product_mask(img, background_rgb)
-                if not mask.any():
-                    raise PerceptionInputError(
-                        f"items[{k}] ({name!r}) image {j}: no product found against the plain background"
-                    )
+                try:
+                    img = validate_color(img, name=f"items[{k}] ({name!r}) image {j}")
+                    mask = product_mask(img, background_rgb)
+                    if not mask.any():
+                        raise PerceptionInputError(
+                            f"items[{k}] ({name!r}) image {j}: no product found against the plain background"
+                        )
+                except PerceptionInputError as exc:
+                    if not skip_unusable:
+                        raise
+                    log.warning("catalog item %s: product image %d unusable (%s); skipped", name, j, exc)
+                    continue
                 rows.append(features(img, mask))
+            if not rows:  # only when skipping
+                log.warning("catalog item %s: no usable product image; left out of recognition", name)
+                self.left_out.append(name)
+                continue
             self._names.append(name)
             self._desc[name] = np.stack(rows)
+        if not self._names:
+            raise PerceptionInputError("items: no item has a usable product image")
 
     @property
     def names(self) -> list[str]:

@@ -106,7 +106,8 @@ def _min_per_item(d: torch.Tensor, item_of: torch.Tensor, n_items: int) -> torch
     return out.scatter_reduce(1, item_of.long().expand(d.shape[0], -1), d, reduce="amin")
 
 
-def _float(state: dict) -> dict:
+def float_state(state: dict) -> dict:
+    """A state_dict stored in half precision, back in float32 (integer buffers as they are)."""
     return {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
 
 
@@ -134,7 +135,7 @@ class LearnedRecognizer:
         trunks: dict[str, ResNet] = {}
         for name, state in record["streams"].items():
             trunk = ResNet(int(record["depth"]), int(record["width"]))
-            trunk.load_state_dict(_float(state))
+            trunk.load_state_dict(float_state(state))
             trunks[name] = trunk.to(self.device).eval()
         for key, net in record["nets"].items():
             self._nets[key] = (trunks[net["observed"]], trunks[net["product"]], float(net["temperature"]))
@@ -240,13 +241,11 @@ class LearnedRecognizer:
             return Answer({}, None, None, 0)
         names = self._names
         known = np.array([n in self.known_names for n in names])
-        d_n = self._distances("n", crops)
         if not self.two_stage or known.all() or not known.any():
-            key = "k" if self.two_stage and known.all() else "n"
-            d = d_n if key == "n" else self._distances("k", crops)
+            d = self._distances("k" if self.two_stage and known.all() else "n", crops)
             best = int(np.argmin(d))
             return Answer(dict(zip(names, map(float, d))), names[best], bool(known[best]), len(crops))
-        d_k = self._distances("k", crops)
+        d_k, d_n = self._distances("k", crops), self._distances("n", crops)
         said_known = bool(d_k[known].min() <= float(self.recollection["threshold"]))
         group = known if said_known else ~known
         chosen, other = (d_k, d_n) if said_known else (d_n, d_k)

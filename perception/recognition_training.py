@@ -36,7 +36,7 @@ from perception.nets.augment import augment
 from perception.nets.matching import MatchingNet, distance_ratio_loss, multi_anchor_positive, normalise
 from perception.nets.resnet import ResNet, load_state_dict_file
 from perception.recognition_crops import CropSet, Validation, crop_set, validation_split
-from perception.recognition_model import FORMAT, embed, pairwise_item_distances
+from perception.recognition_model import FORMAT, embed, float_state, load_model_record, pairwise_item_distances
 from perception.train_loop import Distributed, Phase, init_distributed, resolve_device, train_phase
 
 METHODS = ("nn", "siamese", "two-stream", "ge", "n-net", "k-net", "two-stage")
@@ -173,13 +173,12 @@ class Trainer:
             load_state_dict_file(trunk, c.product_weights)
             return trunk.to(self.device).eval()
         if c.teacher:
-            from perception.recognition_model import load_model_record
             record = load_model_record(c.teacher)
             if (record["depth"], record["width"], record["image_size"]) != (c.depth, c.width, c.image_size):
                 raise ValueError(f"{c.teacher}: a resnet{record['depth']} of width {record['width']} at "
                                  f"{record['image_size']} px, not the {c.depth}/{c.width}/{c.image_size} asked for")
             net = record["nets"]["n"]
-            trunk.load_state_dict(_float(record["streams"][net["product"]]))
+            trunk.load_state_dict(float_state(record["streams"][net["product"]]))
             return trunk.to(self.device).eval()
         model = _Classifier(trunk, len(self.train_ids)).to(self.device)
         products = [torch.from_numpy(p) for p in self.crops.products]
@@ -228,7 +227,7 @@ class Trainer:
 
         def loss(runner, rng, gen):
             pick = rng.integers(n_train, size=c.batch)
-            if n_real:  # a share of the anchors from the real known items, whatever the pool's size
+            if n_real:
                 pick[:n_real] = real[rng.integers(len(real), size=n_real)]
             ids = self.train_ids[pick]
             other = self.train_ids[(pick + rng.integers(1, n_train, size=c.batch)) % n_train]
@@ -269,7 +268,10 @@ class Trainer:
         return pairwise_item_distances(net, self.crops, samples, self.device), samples
 
     def _validate(self, net: MatchingNet) -> dict:
-        d, samples = self._val_distances(net)
+        return self._figures(*self._val_distances(net))
+
+    def _figures(self, d: np.ndarray, samples: np.ndarray) -> dict:
+        """Validation top-1 (percent) from the distances `_val_distances` gives."""
         right = d.argmin(axis=1) == self.crops.sample_item[samples]
         nk = len(self.val.known_samples)
         arc = np.asarray([self.crops.sources[self.crops.sample_item[s]] == "arc" for s in samples[:nk]], bool)
@@ -295,8 +297,9 @@ class Trainer:
         streams: dict[str, dict] = {}
         entries: dict[str, dict] = {}
         validation: dict[str, dict] = {}
+        distances = {key: self._val_distances(net) for key, net in nets.items()}
         for key, net in nets.items():
-            d, samples = self._val_distances(net)
+            d, samples = distances[key]
             temp = self._temperature(d, self.crops.sample_item[samples])
             obs_name = f"{key}.observed"
             streams[obs_name] = _half(net.observed.state_dict())
@@ -306,10 +309,10 @@ class Trainer:
                 prod_name = "teacher" if net.guided else f"{key}.product"  # K- and N-net share the frozen one
                 streams.setdefault(prod_name, _half(net.product.state_dict()))
             entries[key] = {"observed": obs_name, "product": prod_name, "temperature": temp}
-            validation[key] = self._validate(net)
+            validation[key] = self._figures(d, samples)
         recollection = None
         if "k" in nets:
-            recollection = self._recollection(nets["k"], entries["k"]["temperature"])
+            recollection = self._recollection(*distances["k"], entries["k"]["temperature"])
         return {
             "format": FORMAT, "method": c.method, "depth": c.depth, "width": c.width, "image_size": c.image_size,
             "known": [self.crops.names[i] for i in self.val.train_ids],
@@ -318,9 +321,9 @@ class Trainer:
                         "processes": self.dist.world},
         }
 
-    def _recollection(self, knet: MatchingNet, temperature: float) -> dict:
-        """The threshold on K-net's distance to the nearest known product that best tells known from novel."""
-        d, samples = self._val_distances(knet)
+    def _recollection(self, d: np.ndarray, samples: np.ndarray, temperature: float) -> dict:
+        """The threshold on K-net's distance (`d`, from `_val_distances`) to the nearest known
+        product that best tells known from novel."""
         known_cols = np.asarray(self.val.train_ids)
         score = d[:, known_cols].min(axis=1) / temperature
         is_known = np.zeros(len(samples), bool)
@@ -368,8 +371,5 @@ def _half(state: dict) -> dict:
     """Float weights in half precision (the file's size); integer buffers as they are."""
     return {k: v.detach().cpu().half() if v.is_floating_point() else v.detach().cpu() for k, v in state.items()}
 
-
-def _float(state: dict) -> dict:
-    return {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
 
 

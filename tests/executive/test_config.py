@@ -126,7 +126,11 @@ def test_faults_are_declared_per_device_and_checked(tmp_path):
 
 
 def test_recognizer_and_its_model_file(tmp_path):
-    from executive.config import SHIPPED_RECOGNITION_MODEL
+    from executive.config import SHIPPED_RECOGNITION_MODEL, PerceptionConfig
+    from perception.recognition_training import METHODS
+
+    # The config lists the methods itself (parsing a deployment must not import torch); they must agree.
+    assert PerceptionConfig.CHOICES["recognizer"] == ("colour",) + METHODS
 
     dep = load_deployment(write(tmp_path, SIM + '\n[perception]\nrecognizer = "colour"\n'))
     assert dep.perception.recognizer == "colour"
