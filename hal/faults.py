@@ -1,17 +1,20 @@
 """Fault injection: make a device fail on schedule, to rehearse recovery in sim.
 
 A deployment lists faults as `[[faults]]` tables (device, operation, error, every /
-at, times). `inject` wraps the device's single choke point (`Device._call`) so the
-chosen operation raises the chosen HAL error inside the device's own fault handling:
-the device goes to FAULT exactly as if the hardware had failed, and stays there until
-`recover()`. Nothing about the device's type changes, so the cell and the tree treat
-it as any other.
+at, times). `inject` wraps the device's two choke points (`Device._call` for calls,
+`Device._begin` for actions) so the chosen operation raises the chosen HAL error
+inside the device's own fault handling: the device goes to FAULT exactly as if the
+hardware had failed, and stays there until `recover()`. An action (a motion, a
+capture, a stroke) is started for real and fails on its first poll, while it runs, as
+a socket that drops mid-motion. Nothing about the device's type changes, so the cell
+and the tree treat it as any other.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from hal.actions import Action, FailedAction
 from hal.errors import DeviceDisconnected, DeviceFault, DeviceTimeout, HalError, ProtocolError
 from hal.interfaces import Device
 
@@ -71,5 +74,25 @@ def inject(device: Device, spec: FaultSpec) -> FaultRecord:
 
         return original(operation, fail)
 
+    original_begin: Callable[..., Action[Any]] = device._begin
+
+    def failing_begin(operation: str, factory: Callable[..., Action[Any]], *args: Any) -> Action[Any]:
+        action = original_begin(operation, factory, *args)
+        if operation != spec.operation:
+            return action
+        record.calls += 1
+        if not spec.fires(record.calls, record.injected):
+            return action
+        record.injected += 1
+        record.log.append(record.calls)
+        error = ERRORS[spec.error](device.name, operation, f"injected {spec.error} (call {record.calls})")
+
+        def fail() -> None:
+            with device._faults(operation):
+                raise error
+
+        return FailedAction(action, error, fail)
+
     device._call = failing_call  # type: ignore[method-assign]
+    device._begin = failing_begin  # type: ignore[method-assign]
     return record

@@ -10,11 +10,18 @@ Lifecycle (as ros2_control's hardware components):
 Backends implement the underscored hooks (`_on_configure`, `_move_to`, ...); the public
 methods here check the state, enforce the safety envelope and turn a backend's
 HalError into the FAULT state, so every backend behaves the same to its callers.
+
+Operations that take time (motions, gripper strokes, suction, captures, a scale
+settling) are actions (`hal/actions.py`): `start_move_to(...)` returns an `Action` the
+caller polls; `move_to(...)` is `start_move_to(...).wait()`. A backend that can do
+better than one blocking call overrides `_start_<operation>` with a routine of its own
+(the sim steps physics per slice, the Robotiq driver polls its status registers, the
+ABB driver runs the RAPID exchange in a thread); the default runs the blocking hook
+(`_move_to`, ...) in one slice.
 """
 from __future__ import annotations
 
 import enum
-import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -23,6 +30,7 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
+from hal.actions import Action, ActionState, PolledAction, Routine, immediate
 from hal.errors import DeviceDisconnected, DeviceFault, DeviceTimeout, HalError, LifecycleError
 from hal.safety import SafetyEnvelope
 from hal.types import (
@@ -145,6 +153,23 @@ class Device(ABC):
         with self._faults(operation):
             return fn(*args, **kwargs)
 
+    def _begin(self, operation: str, factory: Callable[..., Action[T]], *args: Any) -> Action[T]:
+        """Start an action: ACTIVE required; `factory(*args)` (a `_start_...` hook) builds it.
+        The one choke point of every action, as `_call` is of every call (hal.faults)."""
+        if self._state is not LifecycleState.ACTIVE:
+            raise LifecycleError(self.name, operation, f"state is {self._state.value}, expected active")
+        with self._faults(operation):
+            return factory(*args)
+
+    def _action(self, operation: str, routine: Routine) -> Action[Any]:
+        """The action that runs `routine` on this device's clock (a wall clock; the sim
+        devices run theirs on simulated time)."""
+        return PolledAction(self, operation, routine)
+
+    def _once(self, operation: str, fn: Callable[..., T], *args: Any) -> Action[T]:
+        """An action of one slice that calls a blocking hook (the default `_start_...`)."""
+        return self._action(operation, immediate(lambda: fn(*args)))
+
 
 def check_fresh(device: str, operation: str, timestamp: float, now: float, max_age: float) -> None:
     """A stale reading is a fault, not a value."""
@@ -179,14 +204,28 @@ class Arm(Device):
         """The active tool (its TCP is what poses and moves refer to)."""
         return self._tool if self._tool is not None else self.tools()[0]
 
-    def set_tool(self, name: str) -> None:
-        """Make `name` the active tool; a tool change of the backend may move nothing else."""
+    def start_set_tool(self, name: str) -> Action[None]:
+        """Start making `name` the active tool (it is, once the action succeeds); a tool
+        change of the backend may move nothing else."""
         if name not in self.tools():
             raise ValueError(f"{self.name}: no tool {name!r}; tools are {list(self.tools())}")
         if name == self.tool:
-            return
-        self._call("set_tool", self._set_tool, name)
-        self._tool = name
+            return self._action("set_tool", immediate(lambda: None))
+        action = self._begin("set_tool", self._start_set_tool, name)
+
+        def changed(done: Action[None]) -> None:
+            if done.state is ActionState.SUCCEEDED:
+                self._tool = name
+
+        action.add_done_callback(changed)
+        return action
+
+    def set_tool(self, name: str) -> None:
+        """Make `name` the active tool; a tool change of the backend may move nothing else."""
+        self.start_set_tool(name).wait()
+
+    def _start_set_tool(self, name: str) -> Action[None]:
+        return self._once("set_tool", self._set_tool, name)
 
     def _tools(self) -> tuple[str, ...]:
         return ("tool0",)
@@ -208,20 +247,41 @@ class Arm(Device):
     def joints(self) -> tuple[float, ...]:
         return self._call("joints", self._joints)
 
-    def move_to(self, target: Pose, speed: float | None = None) -> Pose:
-        """Move the TCP in a straight line to `target`; returns the pose reached."""
+    def start_move_to(self, target: Pose, speed: float | None = None) -> Action[Pose]:
+        """Start a straight-line TCP move to `target`; the action's value is the pose reached."""
         v = self._speed if speed is None else float(speed)
         self.safety.check_move(self.name, "move_to", target, v)
-        return self._call("move_to", self._move_to, target, v)
+        return self._begin("move_to", self._start_move_to, target, v)
+
+    def start_guarded_move(self, target: Pose, speed: float | None = None) -> Action[GuardedMoveResult]:
+        """Start a move towards `target` that stops at the first contact."""
+        v = self._speed if speed is None else float(speed)
+        self.safety.check_move(self.name, "guarded_move", target, v)
+        return self._begin("guarded_move", self._start_guarded_move, target, v)
+
+    def start_home(self) -> Action[Pose]:
+        return self.start_move_to(self._home_pose())
+
+    def move_to(self, target: Pose, speed: float | None = None) -> Pose:
+        """Move the TCP in a straight line to `target`; returns the pose reached."""
+        return self.start_move_to(target, speed).wait()
 
     def guarded_move(self, target: Pose, speed: float | None = None) -> GuardedMoveResult:
         """Move towards `target`, stopping at the first contact."""
-        v = self._speed if speed is None else float(speed)
-        self.safety.check_move(self.name, "guarded_move", target, v)
-        return self._call("guarded_move", self._guarded_move, target, v)
+        return self.start_guarded_move(target, speed).wait()
 
     def home(self) -> Pose:
         return self.move_to(self._home_pose())
+
+    def home_pose(self) -> Pose:
+        """Where `home()` goes."""
+        return self._home_pose()
+
+    def _start_move_to(self, target: Pose, speed: float) -> Action[Pose]:
+        return self._once("move_to", self._move_to, target, speed)
+
+    def _start_guarded_move(self, target: Pose, speed: float) -> Action[GuardedMoveResult]:
+        return self._once("guarded_move", self._guarded_move, target, speed)
 
     @abstractmethod
     def _pose(self) -> Pose: ...
@@ -242,12 +302,26 @@ class Arm(Device):
 class ParallelGripper(Device):
     role = "gripper"
 
+    def start_open(self, width: float | None = None) -> Action[GripperReading]:
+        return self._begin("open", self._start_open, width)
+
+    def start_close_jaws(self, force: float | None = None) -> Action[GripperReading]:
+        """Start closing until the fingers stop; the reading's `object_detected` says
+        whether they stopped on something."""
+        return self._begin("close_jaws", self._start_close_jaws, force)
+
     def open(self, width: float | None = None) -> GripperReading:
-        return self._call("open", self._open, width)
+        return self.start_open(width).wait()
 
     def close_jaws(self, force: float | None = None) -> GripperReading:
         """Close until the fingers stop; `object_detected` says whether they stopped on something."""
-        return self._call("close_jaws", self._close_jaws, force)
+        return self.start_close_jaws(force).wait()
+
+    def _start_open(self, width: float | None) -> Action[GripperReading]:
+        return self._once("open", self._open, width)
+
+    def _start_close_jaws(self, force: float | None) -> Action[GripperReading]:
+        return self._once("close_jaws", self._close_jaws, force)
 
     def reading(self) -> GripperReading:
         return self._call("reading", self._reading)
@@ -265,15 +339,32 @@ class ParallelGripper(Device):
 class SuctionCup(Device):
     role = "suction"
 
+    def start_on(self) -> Action[SuctionReading]:
+        """Vacuum on; the action ends once the vacuum has built up (or cannot)."""
+        return self._begin("on", self._start_set, True)
+
+    def start_off(self) -> Action[SuctionReading]:
+        return self._begin("off", self._start_set, False)
+
+    def start_release(self) -> Action[SuctionReading]:
+        """Vacuum off and blow off, so the object leaves the cup."""
+        return self._begin("release", self._start_release)
+
     def on(self) -> SuctionReading:
-        return self._call("on", self._set, True)
+        return self.start_on().wait()
 
     def off(self) -> SuctionReading:
-        return self._call("off", self._set, False)
+        return self.start_off().wait()
 
     def release(self) -> SuctionReading:
         """Vacuum off and blow off, so the object leaves the cup."""
-        return self._call("release", self._release)
+        return self.start_release().wait()
+
+    def _start_set(self, on: bool) -> Action[SuctionReading]:
+        return self._once("on" if on else "off", self._set, on)
+
+    def _start_release(self) -> Action[SuctionReading]:
+        return self._once("release", self._release)
 
     def reading(self) -> SuctionReading:
         return self._call("reading", self._reading)
@@ -294,25 +385,35 @@ class Scale(Device):
     def reading(self) -> ScaleReading:
         return self._call("reading", self._reading)
 
-    def stable_reading(self, timeout_s: float = 3.0, poll_s: float = 0.1) -> ScaleReading:
-        """The first stable reading within `timeout_s` (the scale settles after a change
-        and while nothing touches what it weighs); else the last reading, `stable` False,
-        for the caller to say so. It polls every `poll_s` while the time waited, summed
-        in floating point, is under `timeout_s` (so up to one poll past it). Time passes
-        through `_pause` (a real scale sleeps; the sim's steps its world)."""
+    def start_stable_reading(self, timeout_s: float = 3.0, poll_s: float = 0.1) -> Action[ScaleReading]:
+        """Start waiting for the first stable reading within `timeout_s` (the scale settles
+        after a change and while nothing touches what it weighs); the action's value is
+        that reading, else the last one, `stable` False, for the caller to say so. It
+        reads every `poll_s` while the time waited, summed in floating point, is under
+        `timeout_s` (so up to one poll past it). Each reading is a `reading()` call."""
         if timeout_s < 0 or poll_s <= 0:
             raise ValueError(f"timeout_s must be >= 0 and poll_s > 0, got {timeout_s}, {poll_s}")
+        return self._begin("stable_reading", self._start_stable_reading, float(timeout_s), float(poll_s))
+
+    def stable_reading(self, timeout_s: float = 3.0, poll_s: float = 0.1) -> ScaleReading:
+        """`start_stable_reading(...).wait()`."""
+        return self.start_stable_reading(timeout_s, poll_s).wait()
+
+    def _start_stable_reading(self, timeout_s: float, poll_s: float) -> Action[ScaleReading]:
+        return self._action("stable_reading", self._settling(timeout_s, poll_s))
+
+    def _settling(self, timeout_s: float, poll_s: float) -> Routine:
         waited = 0.0
         r = self.reading()
         while not r.stable and waited < timeout_s:
-            self._call("reading", self._pause, poll_s)
+            yield from self._pass(poll_s)
             waited += poll_s
             r = self.reading()
         return r
 
-    def _pause(self, seconds: float) -> None:
-        """Let `seconds` pass between readings."""
-        time.sleep(seconds)
+    def _pass(self, seconds: float) -> Routine:
+        """Let `seconds` pass between readings (a real scale waits; the sim's steps its world)."""
+        yield seconds
 
     def tare(self) -> None:
         self._call("tare", self._tare)
@@ -333,8 +434,14 @@ class Scale(Device):
 class RGBDCamera(Device):
     role = "camera"
 
+    def start_capture(self) -> Action[RGBDFrame]:
+        return self._begin("capture", self._start_capture)
+
     def capture(self) -> RGBDFrame:
-        return self._call("capture", self._capture)
+        return self.start_capture().wait()
+
+    def _start_capture(self) -> Action[RGBDFrame]:
+        return self._once("capture", self._capture)
 
     def intrinsics(self) -> Intrinsics:
         return self._call("intrinsics", self._intrinsics)
@@ -388,6 +495,14 @@ class GroundTruth(Device):
 
     def sim_time(self) -> float:
         return self._call("sim_time", self._sim_time)
+
+    def let_time_pass(self, seconds: float) -> None:
+        """Step the simulation by `seconds` with nothing commanded (the runner keeps its
+        tick rate on simulated time with it)."""
+        self._call("let_time_pass", self._let_time_pass, float(seconds))
+
+    def _let_time_pass(self, seconds: float) -> None:
+        raise NotImplementedError(f"{type(self).__name__} cannot let simulated time pass")
 
     @abstractmethod
     def _held_object(self) -> str | None: ...

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from sim.pb import p
+from sim.pb import p, run_to_end
 
 from sim.suction_model import CupSpec, SealResult, evaluate_seal
 
@@ -110,6 +110,12 @@ class Effector:
     def move(self, position, orientation, speed: float, guarded: bool, obstacles: list[int],
              max_steps: int = 20000) -> MoveOutcome:
         """Straight-line move at `speed` m/s; `guarded` stops at the first contact."""
+        return run_to_end(self.move_steps(position, orientation, speed, guarded, obstacles, max_steps))
+
+    def move_steps(self, position, orientation, speed: float, guarded: bool, obstacles: list[int],
+                   max_steps: int = 20000):
+        """`move` as a step routine: yields the step's seconds after each physics step,
+        returns the MoveOutcome; closed early, the tool stays where that step left it."""
         start_p, start_q = self.position.copy(), self.orientation.copy()
         goal_p = np.asarray(position, dtype=float)
         goal_q = np.asarray(orientation, dtype=float)
@@ -129,6 +135,7 @@ class Effector:
             p.stepSimulation(physicsClientId=self.client)
             self.steps += 1
             taken = i
+            yield self.time_step
             if guarded:
                 hit = self._touching(obstacles)
                 if hit is not None:

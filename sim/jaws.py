@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.effector import slerp
-from sim.pb import p
+from sim.pb import p, run_to_end
 
 FINGER_SIZE = (0.06, 0.012, 0.036)  # 6 cm along the jaw, 1.2 cm thick, 3.6 cm tall (the baseline plans for 3.6 cm of room beside an object)
 PALM_SIZE = (0.06, 0.134, 0.02)  # no wider than the fingers fully open: a finger can slide along a wall
@@ -89,27 +89,40 @@ class JawGripper:
         return float(sum(offsets) - FINGER_SIZE[1])
 
     def open(self, width: float | None = None, steps: int = 240) -> JawReading:
-        self.closing = False
-        self._command_fingers(self.max_width if width is None else width)
-        self._settle(steps)
-        return self.reading()
+        return run_to_end(self.open_steps(width, steps))
 
     def close(self, steps: int = 240) -> JawReading:
         """Close with the finger force until the fingers stop; detected when they stop on something."""
+        return run_to_end(self.close_steps(steps))
+
+    def open_steps(self, width: float | None = None, steps: int = 240):
+        """`open` as a step routine (yields after each physics step)."""
+        self.closing = False
+        self._command_fingers(self.max_width if width is None else width)
+        yield from self.settle_steps(steps)
+        return (yield from self.reading_steps())
+
+    def close_steps(self, steps: int = 240):
+        """`close` as a step routine. Stopped early, the fingers keep their force on
+        whatever they have reached (what is between them stays held)."""
         self.closing = True
         self._command_fingers(0.0)
-        self._settle(steps)
-        return self.reading()
+        yield from self.settle_steps(steps)
+        return (yield from self.reading_steps())
 
     def reading(self, max_steps: int = 240) -> JawReading:
         """The finger gap once the fingers have stopped, as a real gripper reports object
         detection only when its fingers stop short of closed (an object that slipped out a
         moment ago leaves them still moving, not holding)."""
+        return run_to_end(self.reading_steps(max_steps))
+
+    def reading_steps(self, max_steps: int = 240):
+        """`reading` as a step routine: it waits (up to `max_steps`) for the fingers to stop."""
         for _ in range(max_steps):
             speeds = [abs(p.getJointState(self.body, j, physicsClientId=self.client)[1]) for j in (0, 1)]
             if max(speeds) < 1e-3:
                 break
-            self._settle(1)
+            yield from self.settle_steps(1)
         w = self.width()
         return JawReading(w, w > self.closed_below)
 
@@ -125,8 +138,18 @@ class JawGripper:
             p.stepSimulation(physicsClientId=self.client)
         self.steps += steps
 
+    def settle_steps(self, steps: int):
+        for _ in range(steps):
+            p.stepSimulation(physicsClientId=self.client)
+            self.steps += 1
+            yield self.time_step
+
     def move(self, position, orientation, speed: float, guarded: bool, max_steps: int = 20000,
              carried: frozenset[int] = frozenset()) -> tuple[bool, float]:
+        return run_to_end(self.move_steps(position, orientation, speed, guarded, max_steps, carried))
+
+    def move_steps(self, position, orientation, speed: float, guarded: bool, max_steps: int = 20000,
+                   carried: frozenset[int] = frozenset()):
         """Drive the palm along a straight line at `speed`; `guarded` stops at the first contact
         of the palm, the fingers or a `carried` body with anything else, backing off to the
         last free increment (as the suction tool does). Contacts between the fingers and what
@@ -152,15 +175,16 @@ class JawGripper:
             p.stepSimulation(physicsClientId=self.client)
             self.steps += 1
             self.position, self.orientation = target, q
+            yield self.time_step  # closed here (stopped), the palm holds where this step put it
             if guarded and self._in_contact(carried):
                 p.changeConstraint(self.constraint, prev.tolist(), q.tolist(), maxForce=self.palm_force,
                                    physicsClientId=self.client)
                 self.position = prev
-                self._settle(10)
+                yield from self.settle_steps(10)
                 return True, float(np.linalg.norm(prev - start))
             prev = target
         self.orientation = goal_q
-        self._settle(30)  # let the palm catch up with its constraint
+        yield from self.settle_steps(30)  # let the palm catch up with its constraint
         return False, dist
 
     def _in_contact(self, carried: frozenset[int]) -> bool:

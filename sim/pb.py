@@ -28,3 +28,12 @@ def _import_quietly():
 
 
 p = _import_quietly()
+
+
+def run_to_end(routine):
+    """Run a step routine (a generator yielding once per physics step) to its end; its return value."""
+    while True:
+        try:
+            next(routine)
+        except StopIteration as done:
+            return done.value

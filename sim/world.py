@@ -12,7 +12,7 @@ import threading
 from dataclasses import dataclass
 
 import numpy as np
-from sim.pb import p
+from sim.pb import p, run_to_end
 
 from sim.effector import Effector
 from sim.jaws import JawGripper
@@ -246,6 +246,10 @@ class SimWorld:
         Only an empty tool is changed (what a tool holds stays with it). Takes
         `TOOL_CHANGE_S` of simulated time.
         """
+        run_to_end(self.set_tool_steps(name))
+
+    def set_tool_steps(self, name: str):
+        """`set_tool` as a step routine (RuntimeError at once while the tool holds something)."""
         if name not in TOOLS:
             raise KeyError(f"no tool {name!r}; tools are {list(TOOLS)}")
         if name == self.tool:
@@ -262,16 +266,27 @@ class SimWorld:
             self.jaws.teleport(park, orn)
             self.effector.teleport(pos, orn)
         self.tool = name
-        self.step(int(round(TOOL_CHANGE_S / TIME_STEP)))
+        yield from self.step_routine(int(round(TOOL_CHANGE_S / TIME_STEP)))
 
     def move_tool(self, position, orientation, speed: float, guarded: bool) -> tuple[bool, np.ndarray, np.ndarray, float]:
         """Move the active tool in a straight line; -> (hit, position, orientation, travelled)."""
+        return run_to_end(self.move_tool_steps(position, orientation, speed, guarded))
+
+    def move_tool_steps(self, position, orientation, speed: float, guarded: bool):
+        """`move_tool` as a step routine (yields each physics step's seconds); closed
+        early, the tool stops where it is."""
         if self.tool == "suction":
-            out = self.effector.move(position, orientation, speed, guarded, self.obstacles())
+            out = yield from self.effector.move_steps(position, orientation, speed, guarded, self.obstacles())
             return out.hit, out.position, out.orientation, out.travelled
-        hit, travelled = self.jaws.move(position, orientation, speed, guarded,
-                                        carried=frozenset(self.jaws_held()))
+        hit, travelled = yield from self.jaws.move_steps(position, orientation, speed, guarded,
+                                                         carried=frozenset(self.jaws_held()))
         return hit, self.jaws.position.copy(), self.jaws.orientation.copy(), travelled
+
+    def step_routine(self, n: int):
+        """`step(n)` as a step routine."""
+        for _ in range(n):
+            self.step(1)
+            yield TIME_STEP
 
     def jaws_held(self) -> list[int]:
         """Objects the jaws hold: closed on something, the objects touching a finger, and

@@ -19,6 +19,13 @@ Behaviour a cell relies on:
   listens again at once). A timeout closes the socket too (a late reply would be read
   as the answer to the next command). After a protocol error the driver reconnects
   on the next command: nothing moved that it does not know of.
+- Motions are actions (`start_move_to`, `start_guarded_move`, `start_move_joints`): the
+  RAPID exchange runs in a worker thread and the tree polls it; `action.progress()` is
+  the latest pose of the LOGGER.mod stream. SERVER.mod reads nothing while a motion
+  runs, so stopping one needs a second channel: with `stop_port` set (pickfirst's
+  `rapid/PICKFIRST_STOP.mod`, a background task), `stop()` sends `stop #` there and the
+  robot stops on its path (MoveL then answers as done, SearchL with no hit). Without
+  it, `stop()` waits for the motion to end.
 """
 from __future__ import annotations
 
@@ -30,6 +37,7 @@ import threading
 import time
 from typing import Any, ClassVar
 
+from hal.actions import Action, ThreadAction
 from hal.backends import abb_protocol as proto
 from hal.backends.emulation import EMULATION_SECTION
 from hal.errors import DeviceDisconnected, DeviceTimeout, HalError, ProtocolError
@@ -61,6 +69,7 @@ class AbbRapidArm(Arm):
         "host": Option(str, doc="controller address, e.g. 192.168.125.1"),
         "port": Option(int, 5000, "SERVER.mod motion port"),
         "logger_port": Option(int, 5001, "LOGGER.mod pose stream port (0: do not connect)"),
+        "stop_port": Option(int, 0, "PICKFIRST_STOP.mod port for stopping a motion (0: none; stop waits)"),
         "home": Option(list, doc="home TCP position [x, y, z], metres, cell frame"),
         "home_orientation": Option(list, [1.0, 0.0, 0.0, 0.0], "home TCP orientation [qx, qy, qz, qw]"),
         "speed": Option((int, float), None, "default TCP speed, m/s (default: the safety limit)"),
@@ -82,9 +91,10 @@ class AbbRapidArm(Arm):
                  orientation_speed: float = 180.0, zone: str = "fine", tool: list | None = None,
                  work_object: list | None = None, connect_timeout: float = 5.0, reply_timeout: float = 2.0,
                  motion_timeout_scale: float = 1.5, motion_timeout_margin: float = 5.0,
-                 reply_grace: float = 0.002) -> None:
+                 reply_grace: float = 0.002, stop_port: int = 0) -> None:
         super().__init__(name, safety, speed)
         self.host, self.port, self.logger_port = str(host), int(port), int(logger_port)
+        self.stop_port = int(stop_port)
         self.home_pose_value = Pose.from_arrays(home, home_orientation)
         self.orientation_speed = float(orientation_speed)
         proto.encode_set_zone(zone)  # validates the name
@@ -296,19 +306,53 @@ class AbbRapidArm(Arm):
             stop = self._pose_from((*result.position_mm, *result.q_wxyz), "guarded_move")
             return GuardedMoveResult(result.hit, stop, start.distance_to(stop))
 
-    def move_joints(self, joints_rad: tuple[float, ...] | list[float], speed: float | None = None) -> None:
-        """MoveAbsJ to six joint angles (radians). The envelope cannot check joint targets
-        without the arm's kinematics, so only the speed limit is enforced here."""
+    def start_move_joints(self, joints_rad: tuple[float, ...] | list[float], speed: float | None = None) -> Action[None]:
+        """Start a MoveAbsJ to six joint angles (radians). The envelope cannot check joint
+        targets without the arm's kinematics, so only the speed limit is enforced here."""
         v = self._speed if speed is None else float(speed)
         self.safety.check_speed(self.name, "move_joints", v)
+        joints = [math.degrees(j) for j in joints_rad]
 
         def run() -> None:
             with self._lock:
                 self._ensure_speed("move_joints", v)
-                msg = proto.encode_move_abs_j([math.degrees(j) for j in joints_rad])
-                self._transact("move_joints", msg, proto.MOVE_ABS_J,
+                self._transact("move_joints", proto.encode_move_abs_j(joints), proto.MOVE_ABS_J,
                                self.motion_timeout_scale * 30.0 + self.motion_timeout_margin)
-        self._call("move_joints", run)
+        return self._begin("move_joints", self._motion, "move_joints", run)
+
+    def move_joints(self, joints_rad: tuple[float, ...] | list[float], speed: float | None = None) -> None:
+        """MoveAbsJ to six joint angles (radians), blocking: `start_move_joints(...).wait()`."""
+        self.start_move_joints(joints_rad, speed).wait()
+
+    # -- actions -------------------------------------------------------------------------
+    def _start_move_to(self, target: Pose, speed: float) -> Action[Pose]:
+        return self._motion("move_to", lambda: self._move_to(target, speed))
+
+    def _start_guarded_move(self, target: Pose, speed: float) -> Action[GuardedMoveResult]:
+        return self._motion("guarded_move", lambda: self._guarded_move(target, speed))
+
+    def _motion(self, operation: str, run) -> Action[Any]:
+        """A motion's RAPID exchange in a worker thread; stopped through the stop channel."""
+        action = ThreadAction(self, operation, run, stop_fn=self._send_stop if self.stop_port else None)
+        action.progress = self.logged_pose  # type: ignore[method-assign]
+        return action
+
+    def _send_stop(self) -> None:
+        """`stop #` on the stop channel; returns once the controller says the robot stands still."""
+        try:
+            with socket.create_connection((self.host, self.stop_port), timeout=self.connect_timeout) as sock:
+                sock.settimeout(self.reply_timeout)
+                sock.sendall(b"stop #")
+                reply = b""
+                while not reply.endswith(b"1") and not reply.endswith(b"0"):
+                    chunk = sock.recv(16)
+                    if not chunk:
+                        break
+                    reply += chunk
+        except OSError as exc:
+            raise DeviceDisconnected(self.name, "stop", f"stop channel {self.host}:{self.stop_port}: {exc}") from exc
+        if reply.strip() != b"stop 1":
+            raise ProtocolError(self.name, "stop", f"the stop channel answered {reply!r}, not b'stop 1'")
 
     def _home_pose(self) -> Pose:
         return self.home_pose_value

@@ -59,13 +59,17 @@ def _start_abb(name: str, options: dict[str, Any], context: BackendContext, sect
             raise ValueError(f"devices.{name}.host: ports = 'fixed' needs a loopback host (127.0.0.1), "
                              f"got {options.get('host')!r}")
         port, logger_port = int(options.get("port", 5000)), int(options.get("logger_port", 5001))
+    stop_port = int(options.get("stop_port", 0) or 0)
     emulator = AbbServerEmulator(shared_world(context), lock, host, port,
                                  logger_port if (logger_port or not fixed) else None,
-                                 float(section.get("logger_period", 0.1)), name=f"{name}-emulator")
+                                 float(section.get("logger_period", 0.1)), name=f"{name}-emulator",
+                                 stop_port=(stop_port if fixed else 0) if stop_port else None)
     emulator.start()
     overrides: dict[str, Any] = {"host": host, "port": emulator.port}
     if options.get("logger_port", 5001):
         overrides["logger_port"] = emulator.logger_port
+    if stop_port:
+        overrides["stop_port"] = emulator.stop_port
     return emulator, overrides
 
 

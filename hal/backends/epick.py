@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from hal.actions import Action, Routine
 from hal.backends.modbus_rtu import READ_HOLDING, READ_INPUT, ModbusRtuLink
 from hal.backends.robotiq_gripper import (
     GRIPPER_FAULTS,
@@ -168,29 +169,45 @@ class EPickSuctionCup(RobotiqModbusDevice, SuctionCup):
 
     # -- role hooks -----------------------------------------------------------------
     def _set(self, on: bool) -> SuctionReading:
+        return self._start_set(on).wait()
+
+    def _release(self) -> SuctionReading:
+        return self._start_release().wait()
+
+    def _start_set(self, on: bool) -> Action[SuctionReading]:
+        return self._action("on" if on else "off", self._switching(on))
+
+    def _start_release(self) -> Action[SuctionReading]:
+        return self._action("release", self._releasing())
+
+    def _switching(self, on: bool) -> Routine:
+        """Vacuum on: the request, then the vacuum building up until the gripper's verdict
+        (gOBJ leaves 0) or `seal_timeout`; off: the passive release."""
         operation = "on" if on else "off"
         self.last_fault = ""
         if on:
             pr = self.pressure_request
             self._write(operation, self._regs(True, pr))
             # the request is taken once echoed; then wait for the verdict (gOBJ leaves 0)
-            self._poll(operation, lambda s: s.gGTO == 1 and s.gPR == pr, self.seal_timeout, "grip request")
+            yield from self._polling(operation, lambda s: s.gGTO == 1 and s.gPR == pr, self.seal_timeout,
+                                     "grip request")
             deadline = time.monotonic() + self.seal_timeout
             while True:
                 status = self._decode(self._status_bytes(operation), operation)
                 self._check_fault(status, operation)
                 if status.gOBJ != 0 or time.monotonic() >= deadline:
                     return self._as_reading(status)
-                time.sleep(self.poll_interval)
+                yield self.poll_interval
         self._write(operation, self._regs(False, ATMOSPHERE))
-        status = self._poll(operation, lambda s: s.gGTO == 0, self.seal_timeout, "passive release")
+        status = yield from self._polling(operation, lambda s: s.gGTO == 0, self.seal_timeout, "passive release")
         return self._as_reading(status)
 
-    def _release(self) -> SuctionReading:
+    def _releasing(self) -> Routine:
         self._write("release", self._regs(True, ACTIVE_RELEASE))
-        self._poll("release", lambda s: s.gGTO == 1 and s.gPR == ACTIVE_RELEASE, self.seal_timeout, "active release")
+        yield from self._polling("release", lambda s: s.gGTO == 1 and s.gPR == ACTIVE_RELEASE, self.seal_timeout,
+                                 "active release")
         self._write("release", self._regs(False, ATMOSPHERE))
-        status = self._poll("release", lambda s: s.gGTO == 0, self.seal_timeout, "release")
+        status = yield from self._polling("release", lambda s: s.gGTO == 0, self.seal_timeout, "release")
         return self._as_reading(status)
 
     def _reading(self) -> SuctionReading:

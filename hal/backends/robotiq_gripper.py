@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from hal.actions import Action, Routine, run_blocking
 from hal.backends.modbus_rtu import READ_HOLDING, READ_INPUT, ModbusRtuLink, registers_to_bytes
 from hal.errors import DeviceDisconnected, DeviceFault, DeviceTimeout, ProtocolError
 from hal.interfaces import ParallelGripper
@@ -128,7 +129,11 @@ class RobotiqModbusDevice:
         self.link.write_registers(operation, self.OUTPUT_REGISTER, registers)
 
     def _poll(self, operation: str, done, timeout: float, what: str):
-        """Read status until `done(status)` or `timeout` seconds pass."""
+        """Read status until `done(status)` or `timeout` seconds pass (blocking)."""
+        return run_blocking(self._polling(operation, done, timeout, what))
+
+    def _polling(self, operation: str, done, timeout: float, what: str) -> Routine:
+        """`_poll` as a routine: one status read per slice, `poll_interval` between them."""
         deadline = time.monotonic() + timeout
         while True:
             status = self._decode(self._status_bytes(operation), operation)
@@ -137,7 +142,7 @@ class RobotiqModbusDevice:
                 return status
             if time.monotonic() >= deadline:
                 raise DeviceTimeout(self.name, operation, f"{what} not done within {timeout:.2f} s (status {status})")
-            time.sleep(self.poll_interval)
+            yield self.poll_interval
 
     def _decode(self, data: bytes, operation: str):
         raise NotImplementedError
@@ -244,20 +249,33 @@ class RobotiqGripper(RobotiqModbusDevice, ParallelGripper):
         self.link.close()
 
     # -- role hooks -----------------------------------------------------------------
-    def _goto(self, operation: str, position: int, force: int) -> GripperReading:
+    def _going(self, operation: str, position: int, force: int) -> Routine:
+        """A stroke to `position`: rGTO cleared then set with the request, then the status
+        polled until the fingers stop there or on something. Stopped mid-stroke, rGTO is
+        cleared: the fingers stop where they are and keep their force on what they hold."""
         speed = self._speed_byte()
         self._write(operation, action_registers(True, False, position, speed, force))
         self._write(operation, action_registers(True, True, position, speed, force))
-        status = self._poll(operation, lambda s: s.gGTO == 1 and s.gPR == position and s.gOBJ != 0,
-                            self.motion_timeout, f"move to position {position}")
+        try:
+            status = yield from self._polling(operation, lambda s: s.gGTO == 1 and s.gPR == position and s.gOBJ != 0,
+                                              self.motion_timeout, f"move to position {position}")
+        except GeneratorExit:
+            self._write(operation, action_registers(True, False, position, speed, force))
+            raise
         return GripperReading(self.width_for(status.gPO), status.object_detected, time.monotonic())
 
-    def _open(self, width: float | None) -> GripperReading:
+    def _start_open(self, width: float | None) -> Action[GripperReading]:
         position = self.open_position if width is None else self.position_for(width)
-        return self._goto("open", position, self.force_byte(None))
+        return self._action("open", self._going("open", position, self.force_byte(None)))
+
+    def _start_close_jaws(self, force: float | None) -> Action[GripperReading]:
+        return self._action("close_jaws", self._going("close_jaws", self.closed_position, self.force_byte(force)))
+
+    def _open(self, width: float | None) -> GripperReading:
+        return self._start_open(width).wait()
 
     def _close_jaws(self, force: float | None) -> GripperReading:
-        return self._goto("close_jaws", self.closed_position, self.force_byte(force))
+        return self._start_close_jaws(force).wait()
 
     def _reading(self) -> GripperReading:
         status = self._decode(self._status_bytes("reading"), "reading")

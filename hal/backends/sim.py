@@ -13,6 +13,7 @@ from typing import Any, ClassVar
 import numpy as np
 from sim.pb import p
 
+from hal.actions import Action, Routine, SimulatedAction
 from hal.errors import DeviceFault, ProtocolError
 from hal.interfaces import (
     Arm,
@@ -45,6 +46,9 @@ from sim.world import TOOLS as SIM_TOOLS
 from sim.world import TIME_STEP, SimWorld
 
 WORLD_KEY = "sim.world"
+VACUUM_RISE_S = 0.1  # seconds for the cup's vacuum to build up once the pump is on
+RELEASE_S = 0.25  # seconds for a let-go object to settle (60 physics steps)
+READ_SETTLE_S = 0.1  # a jaw reading waits at most this long for the fingers to stop
 
 SIM_SECTION_OPTIONS: dict[str, Option] = {
     "seed": Option(int, 0, "seed of the scene: objects, poses, noise"),
@@ -149,6 +153,18 @@ class _SimDevice:
         with world.lock:
             return super()._call(operation, fn, *args, **kwargs)  # type: ignore[misc]
 
+    def _begin(self, operation, factory, *args):
+        world = getattr(self, "world", None)
+        if world is None:
+            return super()._begin(operation, factory, *args)  # type: ignore[misc]
+        with world.lock:
+            return super()._begin(operation, factory, *args)  # type: ignore[misc]
+
+    def _action(self, operation: str, routine: Routine) -> Action:
+        """Sim actions run on simulated time: each slice is a physics step (or a call that
+        takes none), under the world's lock."""
+        return SimulatedAction(self, operation, routine, lock=self.world.lock)
+
 
 class SimArm(_SimDevice, Arm):
     """The floating end-effector as an arm: straight-line TCP moves at the commanded speed."""
@@ -176,8 +192,14 @@ class SimArm(_SimDevice, Arm):
         return SIM_TOOLS
 
     def _set_tool(self, name: str) -> None:
+        self._start_set_tool(name).wait()
+
+    def _start_set_tool(self, name: str) -> Action[None]:
+        return self._action("set_tool", self._changing_tool(name))
+
+    def _changing_tool(self, name: str) -> Routine:
         try:
-            self.world.set_tool(name)
+            yield from self.world.set_tool_steps(name)
         except RuntimeError as exc:  # holding something: a tool change would drop it
             raise DeviceFault(self.name, "set_tool", str(exc)) from exc
 
@@ -189,12 +211,24 @@ class SimArm(_SimDevice, Arm):
         return tuple(float(v) for v in (*pos, *orn))
 
     def _move_to(self, target: Pose, speed: float) -> Pose:
-        _, pos, orn, _ = self.world.move_tool(target.position, target.orientation, speed, False)
-        return Pose.from_arrays(pos, orn)
+        return self._start_move_to(target, speed).wait()
 
     def _guarded_move(self, target: Pose, speed: float) -> GuardedMoveResult:
-        hit, pos, orn, travelled = self.world.move_tool(target.position, target.orientation, speed, True)
-        return GuardedMoveResult(hit, Pose.from_arrays(pos, orn), travelled)
+        return self._start_guarded_move(target, speed).wait()
+
+    def _start_move_to(self, target: Pose, speed: float) -> Action[Pose]:
+        return self._action("move_to", self._moving(target, speed, guarded=False))
+
+    def _start_guarded_move(self, target: Pose, speed: float) -> Action[GuardedMoveResult]:
+        return self._action("guarded_move", self._moving(target, speed, guarded=True))
+
+    def _moving(self, target: Pose, speed: float, guarded: bool) -> Routine:
+        """The tool along a straight line, one physics step per slice; stopped, it stays put."""
+        hit, pos, orn, travelled = yield from self.world.move_tool_steps(target.position, target.orientation,
+                                                                         speed, guarded)
+        if guarded:
+            return GuardedMoveResult(hit, Pose.from_arrays(pos, orn), travelled)
+        return Pose.from_arrays(pos, orn)
 
     def _home_pose(self) -> Pose:
         home = self._home if self._home is not None else self.world.layout.home
@@ -224,15 +258,28 @@ class SimSuctionCup(_SimDevice, SuctionCup):
         self._rng = np.random.default_rng([int(sim_settings(self._context)["seed"]), 7])
 
     def _set(self, on: bool) -> SuctionReading:
-        if on:
-            self.world.activate_suction()
-        else:
-            self.world.effector.release()
-            self.world.step(60)  # the object settles where it was let go
-        return self._reading()
+        return self._start_set(on).wait()
 
     def _release(self) -> SuctionReading:
         return self._set(False)
+
+    def _start_set(self, on: bool) -> Action[SuctionReading]:
+        return self._action("on" if on else "off", self._switching(on))
+
+    def _start_release(self) -> Action[SuctionReading]:
+        return self._action("release", self._switching(False))
+
+    def _switching(self, on: bool) -> Routine:
+        """Vacuum on: the seal forms (or not) as the cup meets the surface, and the
+        vacuum takes `VACUUM_RISE_S` to build up before the reading. Off: the object
+        settles where it was let go (`RELEASE_S`)."""
+        if on:
+            self.world.activate_suction()
+            yield from self.world.step_routine(int(round(VACUUM_RISE_S / TIME_STEP)))
+        else:
+            self.world.effector.release()
+            yield from self.world.step_routine(int(round(RELEASE_S / TIME_STEP)))
+        return self._reading()
 
     def _on_deactivate(self) -> None:
         self.world.effector.release()
@@ -262,17 +309,28 @@ class SimGripper(_SimDevice, ParallelGripper):
             self.max_width = self.world.jaws.max_width
 
     def _open(self, width: float | None) -> GripperReading:
-        w = self.max_width if width is None else float(np.clip(width, 0.0, self.max_width))
-        self.world.jaws.open(w)
-        return self._reading()
+        return self._start_open(width).wait()
 
     def _close_jaws(self, force: float | None) -> GripperReading:
-        self.world.jaws.close()
-        self.world.note_picked()
+        return self._start_close_jaws(force).wait()
+
+    def _start_open(self, width: float | None) -> Action[GripperReading]:
+        w = self.max_width if width is None else float(np.clip(width, 0.0, self.max_width))
+        return self._action("open", self._stroke(self.world.jaws.open_steps(w)))
+
+    def _start_close_jaws(self, force: float | None) -> Action[GripperReading]:
+        return self._action("close_jaws", self._stroke(self.world.jaws.close_steps(), closing=True))
+
+    def _stroke(self, steps: Routine, closing: bool = False) -> Routine:
+        yield from steps
+        if closing:
+            self.world.note_picked()
         return self._reading()
 
     def _reading(self) -> GripperReading:
-        r = self.world.jaws.reading()
+        """The finger gap, once the fingers are still (waiting at most `READ_SETTLE_S`: a
+        reading is a quick call, and the tick it is made in stays short)."""
+        r = self.world.jaws.reading(max_steps=int(round(READ_SETTLE_S / TIME_STEP)))
         return GripperReading(r.width, r.object_detected, self.world.time)
 
 
@@ -321,8 +379,8 @@ class SimScale(_SimDevice, Scale):
         grams, stable = self._gross()
         return ScaleReading(grams - self._offset, stable, self.world.time)
 
-    def _pause(self, seconds: float) -> None:
-        self.world.step(max(1, int(round(seconds / TIME_STEP))))
+    def _pass(self, seconds: float) -> Routine:
+        yield from self.world.step_routine(max(1, int(round(seconds / TIME_STEP))))
 
     def _tare(self) -> None:
         self._offset = self._gross()[0]
@@ -424,3 +482,8 @@ class SimGroundTruth(_SimDevice, GroundTruth):
 
     def _sim_time(self) -> float:
         return self.world.time
+
+    def _let_time_pass(self, seconds: float) -> None:
+        steps = int(seconds / TIME_STEP + 1e-6)
+        if steps > 0:
+            self.world.step(steps)

@@ -20,6 +20,13 @@ Fault injection (`inject`): a delay before the reply, garbage bytes instead of i
 connection dropped when a command arrives (mid-command), a motion fault (the motion
 stops half way and the socket is dropped, as SERVER.mod's error handler does), or a
 SERVER_BAD_MSG refusal; `logger_paused` stalls the logger stream. This module imports no other pickfirst package but `sim`.
+
+The stop channel (`stop_port`, rapid/PICKFIRST_STOP.mod): a client sends `stop #`; a
+motion that runs stops where it is (MoveL answers as if done, SearchL with hit 0 and the
+pose it stopped at), and the channel answers `stop 1` once the robot stands still.
+Motions take the world's lock one physics step at a time, so a stop (and other devices
+of the world) get in between; with `realtime` each step also takes its simulated time
+on the wall clock, as a real robot's motion does.
 """
 from __future__ import annotations
 
@@ -89,11 +96,21 @@ class _Fault:
     data: bytes
 
 
+@dataclass(frozen=True)
+class _Stopped:
+    """Where a stopped motion left the tool (the fields of a MoveOutcome the replies use)."""
+
+    position: np.ndarray
+    orientation: np.ndarray
+    hit: bool
+
+
 class AbbServerEmulator:
     """SERVER.mod on `port` and LOGGER.mod on `logger_port` (0: ephemeral), on 127.0.0.1 by default."""
 
     def __init__(self, world: Any, lock: threading.RLock | None = None, host: str = "127.0.0.1", port: int = 0,
-                 logger_port: int | None = 0, logger_period: float = 0.1, name: str = "abb-emulator") -> None:
+                 logger_port: int | None = 0, logger_period: float = 0.1, name: str = "abb-emulator",
+                 stop_port: int | None = None, realtime: bool = False) -> None:
         self.world = world
         self.lock = lock or threading.RLock()
         self.host, self._want_port = host, int(port)
@@ -120,6 +137,12 @@ class AbbServerEmulator:
         self.logger_paused = threading.Event()  # set: the logger sends nothing (its data go stale)
         self.connections = 0
         self._clock0 = time.monotonic()
+        self._want_stop_port = None if stop_port is None else int(stop_port)
+        self.stop_port = 0
+        self.realtime = bool(realtime)
+        self._halt = threading.Event()  # a stop asked for the running motion
+        self._moving = threading.Event()
+        self.stops = 0  # motions stopped through the stop channel, for tests
 
     # -- life --------------------------------------------------------------------------
     def start(self) -> "AbbServerEmulator":
@@ -130,6 +153,10 @@ class AbbServerEmulator:
             logger = self._listen(self._want_logger_port)
             self.logger_port = logger.getsockname()[1]
             self._spawn(self._serve_logger, logger, "logger")
+        if self._want_stop_port is not None:
+            stopper = self._listen(self._want_stop_port)
+            self.stop_port = stopper.getsockname()[1]
+            self._spawn(self._serve_stop, stopper, "stop")
         return self
 
     def _listen(self, port: int) -> socket.socket:
@@ -192,7 +219,8 @@ class AbbServerEmulator:
         return None
 
     # -- the motion server ---------------------------------------------------------------
-    def _serve_motion(self, server: socket.socket) -> None:
+    def _clients(self, server: socket.socket):
+        """Each connection the server accepts, one at a time, until the emulator stops."""
         while not self._stop.is_set():
             try:
                 client, _ = server.accept()
@@ -200,6 +228,10 @@ class AbbServerEmulator:
                 continue
             except OSError:
                 return
+            yield client
+
+    def _serve_motion(self, server: socket.socket) -> None:
+        for client in self._clients(server):
             self.connections += 1
             client.settimeout(0.1)
             client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -320,11 +352,71 @@ class AbbServerEmulator:
         with self.lock:
             e = self.world.effector
             goal_p, goal_q = tcp
-            if fault:  # stop half way, then the error handler drops the socket
-                half = e.position + 0.5 * (goal_p - e.position)
-                e.move(half, e.orientation, self.speed_mm_s / 1000.0, False, self.world.obstacles())
-                return None
-            return e.move(goal_p, goal_q, self.speed_mm_s / 1000.0, guarded, self.world.obstacles())
+            obstacles = self.world.obstacles()
+        if fault:  # stop half way, then the error handler drops the socket
+            self._run(e.move_steps(e.position + 0.5 * (goal_p - e.position), e.orientation,
+                                   self.speed_mm_s / 1000.0, False, obstacles))
+            return None
+        return self._run(e.move_steps(goal_p, goal_q, self.speed_mm_s / 1000.0, guarded, obstacles))
+
+    def _run(self, steps):
+        """Drive a step routine, a physics step at a time under the lock, until it ends or a
+        stop arrives (then the tool stands where it is: a MoveOutcome of no hit)."""
+        self._moving.set()
+        t0, passed = time.monotonic(), 0.0
+        try:
+            while True:
+                if self._halt.is_set():
+                    with self.lock:
+                        steps.close()
+                        e = self.world.effector
+                        self.stops += 1
+                        return _Stopped(e.position.copy(), e.orientation.copy(), False)
+                try:
+                    with self.lock:
+                        passed += next(steps)
+                except StopIteration as done:
+                    return done.value
+                if self.realtime:
+                    ahead = t0 + passed - time.monotonic()
+                    if ahead > 0:
+                        time.sleep(ahead)
+        finally:
+            self._moving.clear()
+
+    # -- the stop channel ----------------------------------------------------------------
+    def _serve_stop(self, server: socket.socket) -> None:
+        for client in self._clients(server):
+            client.settimeout(0.1)
+            try:
+                self._serve_stop_client(client)
+            finally:
+                client.close()
+
+    def _serve_stop_client(self, client: socket.socket) -> None:
+        buf = b""
+        while not self._stop.is_set():
+            try:
+                chunk = client.recv(64)
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+            if not chunk:
+                return
+            buf += chunk
+            while b"#" in buf:
+                raw, _, buf = buf.partition(b"#")
+                if raw.split() != [b"stop"]:
+                    client.sendall(b"stop 0")
+                    continue
+                if self._moving.is_set():
+                    self._halt.set()
+                    deadline = time.monotonic() + 2.0
+                    while self._moving.is_set() and time.monotonic() < deadline:
+                        time.sleep(0.002)
+                self._halt.clear()
+                client.sendall(b"stop 1")
 
     def _reported(self) -> tuple[np.ndarray, np.ndarray]:
         """CRobT(\\Tool:=currentTool \\WObj:=currentWobj): mm and q1..q4."""
@@ -339,13 +431,7 @@ class AbbServerEmulator:
 
     # -- the logger ------------------------------------------------------------------------
     def _serve_logger(self, server: socket.socket) -> None:
-        while not self._stop.is_set():
-            try:
-                client, _ = server.accept()
-            except socket.timeout:
-                continue
-            except OSError:
-                return
+        for client in self._clients(server):
             now = _dt.datetime.now()
             date, clock_time = now.strftime("%Y-%m-%d"), now.strftime("%H:%M:%S")
             try:

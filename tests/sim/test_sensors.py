@@ -47,8 +47,9 @@ class SettlingScale(Scale):
     def _reading(self) -> ScaleReading:
         return ScaleReading(12.0, self.paused >= self.settle_polls * 0.1 - 1e-9, self.paused)
 
-    def _pause(self, seconds: float) -> None:
+    def _pass(self, seconds: float):
         self.paused += seconds
+        yield 0.0
 
     def _tare(self) -> None: ...
 

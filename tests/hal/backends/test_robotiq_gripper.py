@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hal import registry
+from hal.actions import ActionState
 from hal.backends.robotiq_gripper import RobotiqGripper, decode_status
 from hal.errors import DeviceDisconnected, DeviceFault, DeviceTimeout, ProtocolError
 from hal.interfaces import LifecycleState
@@ -180,3 +181,28 @@ def test_status_decoder_takes_any_bytes(data):
         decode_status(data)
     except ProtocolError:
         pass
+
+
+def test_a_stroke_is_an_action_that_stop_halts_by_clearing_rgto():
+    em = RobotiqGripperEmulator(FreeFingers(), activation_s=0.02, motion_s=1.0).start()
+    g = RobotiqGripper("gripper", em.url, timeout=1.0, activation_timeout=2.0, motion_timeout=3.0)
+    try:
+        g.configure()
+        g.activate()
+        action = g.start_close_jaws()
+        deadline = time.monotonic() + 0.4
+        while time.monotonic() < deadline:
+            assert action.poll() is ActionState.RUNNING  # a poll reads the status at most once, never waits
+            time.sleep(0.02)
+        n = len(em.requests)
+        action.stop()
+        assert action.state is ActionState.STOPPED
+        assert em.requests[n] == H("09 10 03 E8 00 03 06 01 00 00 FF FF FF 43 61")  # rGTO cleared, rACT kept
+        width = g.reading().width
+        assert 0.01 < width < 0.08  # stopped part way: neither open nor closed
+        time.sleep(0.3)
+        assert g.reading().width == pytest.approx(width, abs=0.001)
+        assert g.close_jaws().width == pytest.approx(0.0, abs=0.001)  # and it closes when asked again
+    finally:
+        g.close()
+        em.stop()

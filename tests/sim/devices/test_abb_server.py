@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hal.actions import ActionState
 from hal.backends.abb import AbbRapidArm
 from hal.errors import DeviceDisconnected, DeviceTimeout, ProtocolError
 from hal.interfaces import LifecycleState
@@ -188,3 +189,37 @@ def test_the_server_survives_random_bytes(emulator):
             s.sendall(bytes(rng.integers(0, 256, 40, dtype=np.uint8)) + b"#")
         time.sleep(0.2)
     assert talk(emu, b"00 #") == [b"0 1 "]
+
+
+def test_a_motion_is_an_action_that_polls_and_stops_through_the_stop_channel(emulator):
+    emu = emulator(stop_port=0, realtime=True)
+    arm = arm_for(emu, stop_port=emu.stop_port)
+    try:
+        arm.set_speed(0.2)
+        start = arm.pose().position
+        action = arm.start_move_to(Pose((0.0, 0.0, 0.55), DOWN))  # 0.6 m at 0.2 m/s: 3 s
+        time.sleep(0.6)
+        assert action.poll() is ActionState.RUNNING  # the tick thread is not blocked by the motion
+        logged = action.progress()
+        assert logged is not None and logged[0].position[0] < start[0]  # the logger sees it moving
+        action.stop()
+        assert action.state is ActionState.STOPPED and emu.stops == 1
+        stopped = arm.pose().position
+        assert 0.05 < stopped[0] < start[0] - 0.05  # stopped on the way, well short of the target
+        time.sleep(0.3)
+        assert arm.pose().position == pytest.approx(stopped, abs=1e-3)  # and stays there
+        assert arm.move_to(Pose((0.6, 0.0, 0.55), DOWN)).position == pytest.approx((0.6, 0.0, 0.55), abs=1e-3)
+    finally:
+        arm.close()
+
+
+def test_without_a_stop_channel_stop_waits_for_the_motion_to_end(emulator):
+    emu = emulator()
+    arm = arm_for(emu)
+    try:
+        action = arm.start_move_to(Pose((0.3, 0.0, 0.55), DOWN))
+        action.stop()
+        assert action.state is ActionState.STOPPED
+        assert arm.pose().position == pytest.approx((0.3, 0.0, 0.55), abs=1e-3)  # it went all the way
+    finally:
+        arm.close()
