@@ -1,6 +1,7 @@
 """`pickfirst`: the command line.
 
     pickfirst run [--deployment FILE] [--seed N] [--objects N] [--budget SECONDS]
+    pickfirst control RUN_DIR pause|resume|stop
 
 A bad deployment ends with one line naming the file, the key and what was expected,
 and exit status 2; nothing is started. A device that fails to start ends with one
@@ -23,6 +24,7 @@ EXIT_DEVICE = 3
 # One module per sub-command (see executive/commands/__init__.py); add new ones here.
 COMMANDS = [
     "executive.commands.run",
+    "executive.commands.control",
     "executive.commands.trace",
     "executive.commands.hal",
     "executive.commands.sim",

@@ -50,6 +50,7 @@ class RunConfig:
     clock: str = "wall"  # "wall" or "sim"
     budget_s: float = 600.0
     max_attempts: int = 60
+    tick_s: float = 0.05  # the tree is ticked every tick_s seconds of `clock`
 
 
 @dataclass(frozen=True)
@@ -235,11 +236,12 @@ def parse_deployment(raw: dict[str, Any], path: Path) -> Deployment:
     description = r.get(meta, "description", "deployment", str, "")
 
     run_t = r.table(raw, "run", "", required=False)
-    r.no_extra(run_t, {"clock", "budget_s", "max_attempts"}, "run")
+    r.no_extra(run_t, {"clock", "budget_s", "max_attempts", "tick_s"}, "run")
     run = RunConfig(
         clock=r.get(run_t, "clock", "run", str, "wall", choices=("wall", "sim")),
         budget_s=r.get(run_t, "budget_s", "run", float, 600.0, positive=True),
         max_attempts=r.get(run_t, "max_attempts", "run", int, 60, positive=True),
+        tick_s=r.get(run_t, "tick_s", "run", float, 0.05, positive=True),
     )
 
     safety = _safety(r, raw)

@@ -8,7 +8,14 @@
     runs/<id>/item_location_file.json   pick task: where everything is at the end (ARC)
 
 The cell is always closed, and the summary written, however the run ends (finished,
-budget, attempts exhausted, an exception): nothing is lost on a fault.
+budget, attempts exhausted, an operator stop, an exception): nothing is lost on a fault.
+
+The tree is ticked at a fixed rate, every `[run] tick_s` seconds of the run's clock:
+on a wall clock the runner sleeps until the next tick is due; on the simulator's clock
+a tick whose action ran has moved the world by that much already, and the runner steps
+the world for what is left of the period (perception's computation takes no simulated
+time of its own). Between ticks the runner reads the operator's control file and
+signals (executive/control.py).
 """
 from __future__ import annotations
 
@@ -29,11 +36,12 @@ from py_trees.common import Status
 from executive.cell_builder import build_cell
 from executive.clock import Clock, SourceClock, WallClock
 from executive.config import ConfigError, Deployment
+from executive.control import RunControl
 from executive.goals import PickGoal, StowGoal
 from executive.pick_task import PickSetup, prepare_pick, write_final_locations
 from executive.planner import Planner
 from executive.recognizers import build_recognizer
-from executive.state import UNKNOWN, StateTracker
+from executive.state import UNKNOWN, StateTracker, matches_truth
 from executive.trace import TraceRecorder
 from hal.cell import Cell
 from hal.faults import FaultRecord, inject
@@ -57,6 +65,7 @@ class RunOptions:
     task: str = "stow"  # "stow" or "pick"
     task_file: Path | None = None  # pick: ARC task files (a directory or a combined JSON file)
     order_items: int = 5  # pick in sim without a task file: items in the drawn order
+    control: RunControl | None = None  # operator control (default: the run's control file and signals)
 
 
 @dataclass
@@ -132,6 +141,8 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
     summary: dict[str, Any] = {"run_id": run_id, "deployment": str(deployment.path), "task": options.task,
                                "status": "error"}
     recorder = None
+    tree: py_trees.trees.BehaviourTree | None = None
+    control = options.control if options.control is not None else RunControl(run_dir)
     initial: list[str] | None = None
     state: StateTracker | None = None
     pick: PickSetup | None = None
@@ -166,6 +177,7 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
             recognizer=_recognizer(deployment, items),
             masses=masses, state=state, started_at=clock.now(), goal=goal,
             product_images={it.name: list(it.images) for it in items},
+            tick_s=deployment.run.tick_s, max_attempts=deployment.run.max_attempts,
         )
         clear_task_blackboard()
         tree = py_trees.trees.BehaviourTree(TREES[options.task]())
@@ -184,16 +196,24 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
                 data["truth"] = truth.held_object()
             stats.on_event(kind, data)
             recorder.event(kind, **data)
+            control.observe(kind, data)
 
         task.emit = emit
         tree.setup(task=task)
         say(f"pickfirst: {options.task} run {run_id}: {len(items)} catalog items, {where}, budget {budget:.0f} s")
-        reason = _tick_until_done(tree, deployment.run.max_attempts, stats, say, clock, task)
+        say(f"pickfirst: Ctrl-C or `pickfirst control {run_dir} stop` stops gracefully (what is held is put back); "
+            f"a second Ctrl-C stops at once")
+        control.install_signals()
+        reason = _tick_until_done(tree, stats, say, clock, task, _pacer(deployment, cell, clock), control, emit)
         summary["status"] = reason
     except KeyboardInterrupt:
         summary["status"] = "interrupted"
+        summary["interrupted"] = ("stopped at once (a second Ctrl-C): the running action was not finished; "
+                                  "an object in the tool stays there and the tracker does not know where it is")
         raise
     finally:
+        control.restore_signals()
+        summary["ticks"] = tree.count if tree is not None else 0
         summary.update(_summarise(cell, stats, wall_start, initial, state, injected))
         if pick is not None and state is not None:
             summary.update(_summarise_pick(pick, state, cell, run_dir))
@@ -247,36 +267,94 @@ def _task_clock(deployment: Deployment, cell: Cell) -> Clock:
     return WallClock()
 
 
-STALL_TICKS = 3  # ticks in a row without a pick attempt: nothing left that perception can offer
+STALL_CYCLES = 3  # attempt cycles in a row without a pick attempt or a fault: nothing left to offer
 
 
-def _tick_until_done(tree: py_trees.trees.BehaviourTree, max_attempts: int, stats: RunStats,
-                     say: Callable[[str], None], clock: Clock, task: TaskContext) -> str:
+def _pacer(deployment: Deployment, cell: Cell, clock: Clock) -> Callable[[float], None]:
+    """Waits until the run's clock reads `t`: the wall clock sleeps, the simulator steps."""
+    if deployment.run.clock == "sim" and cell.ground_truth is not None:
+        truth = cell.ground_truth
+
+        def step_until(t: float) -> None:
+            behind = t - clock.now()
+            if behind > 0:
+                truth.let_time_pass(behind)
+        return step_until
+
+    def sleep_until(t: float) -> None:
+        behind = t - clock.now()
+        if behind > 0:
+            time.sleep(behind)
+    return sleep_until
+
+
+def _tick_until_done(tree: py_trees.trees.BehaviourTree, stats: RunStats, say: Callable[[str], None],
+                     clock: Clock, task: TaskContext, pace: Callable[[float], None], control: RunControl,
+                     emit: Callable[..., None]) -> str:
     idle = 0
+    mark: tuple[int, int, int] | None = None  # (cycles, attempts, faults) when the current cycle began
+    shown: dict[str, Any] = {}
+    next_tick = clock.now()
     while True:
-        attempts_before = sum(stats.attempts.values())
+        if control.poll() is not None or (control.stop and not task.stop_requested):
+            _obey(control, task, say, emit)
+        if control.paused and not task.stop_requested:
+            time.sleep(0.05)  # wall time: an operator's pause; the simulator does not move
+            next_tick = clock.now()
+            continue
         tree.tick()
         root = tree.root
         if root.status is Status.SUCCESS:
+            if task.ending:
+                head = "finished" if task.ending.startswith("budget") else "stopped"
+                return f"{head}: {task.ending}"
             finished = next((c for c in root.children if c.status is Status.SUCCESS), None)
             return "finished: " + (finished.feedback_message if finished is not None else "done")
-        placed = stats.last.get("place")
+        _report(tree, stats, say, task, shown)
         attempts = sum(stats.attempts.values())
-        line = f"[tick {tree.count:3d}] t={task.elapsed():6.1f} s  attempts {attempts:3d}  placed {stats.placed:3d}"
-        if placed is not None and stats.last.get("_shown") is not placed:
-            stats.last["_shown"] = placed
-            line += f"  last: {placed['name'] or 'unknown'} -> {placed['bin']}"
-        else:
-            failed = next((n for n in reversed(list(root.iterate())) if n.status is Status.FAILURE
-                           and n.feedback_message), None)
-            if failed is not None:
-                line += f"  failed at {failed.name}: {failed.feedback_message}"
-        say(line)
-        if attempts >= max_attempts:
-            return f"stopped: {attempts} attempts (run.max_attempts)"
-        idle = idle + 1 if attempts == attempts_before else 0
-        if idle >= STALL_TICKS:
-            return f"stopped: nothing to try in {idle} ticks in a row"
+        if task.cycles != (mark[0] if mark else 0):
+            if mark is not None:
+                idle = idle + 1 if (attempts, stats.faults) == mark[1:] else 0
+            mark = (task.cycles, attempts, stats.faults)
+            if idle >= STALL_CYCLES:
+                return f"stopped: nothing to try in {idle} attempt cycles in a row"
+        next_tick += task.tick_s
+        pace(next_tick)
+        now = clock.now()
+        if now > next_tick + task.tick_s:  # the tick overran its period: start the next at once
+            next_tick = now
+
+
+def _obey(control: RunControl, task: TaskContext, say: Callable[[str], None], emit: Callable[..., None]) -> None:
+    if control.stop and not task.stop_requested:
+        task.stop_requested = control.stop
+        say(f"pickfirst: stopping ({control.stop}): finishing safely, putting back what is held")
+        emit("operator", command="stop", source=control.stop)
+    else:
+        say(f"pickfirst: {'paused' if control.paused else 'resumed'}")
+        emit("operator", command="pause" if control.paused else "resume", source="control file")
+
+
+def _report(tree: py_trees.trees.BehaviourTree, stats: RunStats, say: Callable[[str], None], task: TaskContext,
+            shown: dict[str, Any]) -> None:
+    """A progress line when something happened: a placement, a failed attempt cycle, a recovery."""
+    root = tree.root
+    line = ""
+    placed, recovery = stats.last.get("place"), stats.last.get("recovery")
+    if placed is not None and shown.get("place") is not placed:
+        shown["place"] = placed
+        line = f"last: {placed['name'] or 'unknown'} -> {placed['bin']}"
+    elif recovery is not None and shown.get("recovery") is not recovery:
+        shown["recovery"] = recovery
+        line = f"recovery of {recovery['device']}: {'ok' if recovery.get('ok') else 'failed'}"
+    elif root.status is Status.FAILURE:
+        failed = next((n for n in reversed(list(root.iterate())) if n.status is Status.FAILURE
+                       and n.feedback_message), None)
+        if failed is not None:
+            line = f"failed at {failed.name}: {failed.feedback_message}"
+    if line:
+        attempts = sum(stats.attempts.values())
+        say(f"[tick {tree.count:5d}] t={task.elapsed():6.1f} s  attempts {attempts:3d}  placed {stats.placed:3d}  {line}")
 
 
 def _summarise(cell: Cell, stats: RunStats, wall_start: float, initial: list[str] | None,
@@ -312,7 +390,8 @@ def _summarise(cell: Cell, stats: RunStats, wall_start: float, initial: list[str
             out["remaining"] = truth.contents(cell.source())
             if state is not None:
                 actual = {name: sorted(truth.contents(name)) for name in cell.locations}
-                out["state_matches_truth"] = state.snapshot() == actual
+                out["state_matches_truth"] = matches_truth(state.snapshot(), actual)
+                out["unidentified"] = sum(items.count(UNKNOWN) for items in state.snapshot().values())
                 if not out["state_matches_truth"]:  # say where the simulator has things, to see what went wrong
                     out["truth"] = actual
                     tracked = {item for items in state.snapshot().values() for item in items}

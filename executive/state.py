@@ -7,6 +7,7 @@ mis-recognition shows up as a discrepancy rather than a silent wrong inventory.
 """
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 
 UNKNOWN = "unknown"
@@ -120,3 +121,17 @@ class StateTracker:
 
     def snapshot(self) -> dict[str, list[str]]:
         return {loc: sorted(items) for loc, items in self.contents.items()}
+
+
+def matches_truth(tracked: dict[str, list[str]], actual: dict[str, list[str]]) -> bool:
+    """The tracker says nothing false: every location holds as many objects as it lists,
+    and each item it names is there (an `unknown` entry stands for one unidentified
+    object, wherever it really is)."""
+    for location in set(tracked) | set(actual):
+        listed, there = list(tracked.get(location, [])), Counter(actual.get(location, []))
+        if len(listed) != sum(there.values()):
+            return False
+        named = Counter(item for item in listed if item != UNKNOWN)
+        if any(there[item] < n for item, n in named.items()):
+            return False
+    return True

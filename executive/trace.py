@@ -296,11 +296,15 @@ class TraceRecorder:
                      **_jsonable(data)})
 
     def hal_call(self, device: str, role: str, operation: str, args: tuple, kwargs: dict[str, Any],
-                 duration_s: float, result: Any = None, error: BaseException | None = None) -> None:
-        """One public call on a device (recorded by the proxies of `trace_devices`)."""
+                 duration_s: float, result: Any = None, error: BaseException | None = None,
+                 ended: str | None = None) -> None:
+        """One public call on a device, or one action when it is done (`ended`: how);
+        recorded by the proxies of `trace_devices`."""
         record: dict[str, Any] = {"kind": "event", "tick": self.ticks + 1, "type": "hal", "t": time.monotonic(),
                                   "device": device, "role": role, "operation": operation,
                                   "duration_s": round(duration_s, 6)}
+        if ended is not None:
+            record["action"] = ended
         if args:
             record["args"] = summarise(list(args))
         if kwargs:

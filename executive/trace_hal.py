@@ -3,7 +3,10 @@
 `traced_cell(cell, sink)` returns a copy of the cell whose devices are `TracedDevice`
 proxies: each public method call is passed through to the real device, timed, and
 reported to `sink(device, role, operation, args, kwargs, duration_s, result, error)`,
-whether it returns or raises (the exception is re-raised unchanged). Attributes that
+whether it returns or raises (the exception is re-raised unchanged). An action
+(`start_move_to`, ...) is reported when it is done, under its operation's name
+(`move_to`), with the time from its start, its result or error, and how it ended
+(`succeeded`, `failed`, `stopped`). Attributes that
 are not methods (`name`, `state`, `safety`, ...) are the device's own. A proxy passes
 `isinstance` checks for the device's class, so `Cell.arm`, `Cell.suction`, ... find
 them. Calls a device makes on itself (`Arm.home` moving with `move_to`) are not
@@ -14,6 +17,8 @@ from __future__ import annotations
 import dataclasses
 import time
 from typing import Any, Callable
+
+from hal.actions import Action, ActionState
 
 Sink = Callable[..., None]
 
@@ -60,14 +65,23 @@ class TracedDevice:
 def _recording(device: Any, operation: str, method: Callable[..., Any], sink: Sink) -> Callable[..., Any]:
     name, role = getattr(device, "name", "?"), getattr(device, "role", "?")
     now = time.perf_counter
+    # an action (`start_move_to`) is recorded once it is done, as the operation it runs
+    recorded = operation[len("start_"):] if operation.startswith("start_") else operation
 
     def call(*args: Any, **kwargs: Any) -> Any:
         t0 = now()
         try:
             result = method(*args, **kwargs)
         except Exception as exc:
-            _report(sink, name, role, operation, args, kwargs, now() - t0, None, exc)
+            _report(sink, name, role, recorded, args, kwargs, now() - t0, None, exc)
             raise
+        if isinstance(result, Action):
+            def done(action: Action) -> None:
+                _report(sink, name, role, recorded, args, kwargs, now() - t0,
+                        action.result, action.error if action.state is not ActionState.SUCCEEDED else None,
+                        action.state.value)
+            result.add_done_callback(done)
+            return result
         _report(sink, name, role, operation, args, kwargs, now() - t0, result, None)
         return result
 

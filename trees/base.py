@@ -6,15 +6,33 @@ A HAL error during `step()` is a FAILURE with the error as feedback, an event in
 trace, and a `fault` record on the blackboard for the recovery subtrees
 (`trees/recovery.py`): the tree decides what to do about it, the behaviour never
 swallows it silently.
+
+`step()` either returns a status at once (a check, a computation) or is a generator
+that yields the HAL actions it starts (`hal/actions.py`) and returns a status:
+
+    def step(self):
+        pose = yield self.task.cell.arm.start_move_to(target)   # RUNNING until it is done
+        return Status.SUCCESS
+
+Each tick polls the running action once, by one tick period (`TaskContext.tick_s`),
+and returns RUNNING while it runs; when it is done, the generator gets its value (or
+its HalError, raised at the `yield`) and runs on to its next action or its end. So a
+tick does at most one action slice plus the computation between two yields: that is
+the tick's bound. When a running behaviour is halted (a higher-priority branch took
+over: the budget, an operator stop), `terminate()` stops its action where it is: the
+motion stops, and the vacuum and jaws keep what they hold (nothing is let go over a
+bin wall); putting it down is the wind-down branch's job (`trees/wind_down.py`).
 """
 from __future__ import annotations
 
+from collections.abc import Generator
 from dataclasses import dataclass
 from typing import ClassVar
 
 import py_trees
 from py_trees.common import Access, Status
 
+from hal.actions import Action, ActionState, ActionStopped
 from hal.errors import HalError
 from trees.context import TaskContext
 
@@ -56,6 +74,8 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
         if "source" not in self.WRITES and "source" not in self.READS:
             self.bb.register_key(key="source", access=Access.READ)
         self.task: TaskContext | None = None
+        self._routine: Generator | None = None  # the running step() generator
+        self._action: Action | None = None  # the action it waits on
 
     def setup(self, **kwargs) -> None:
         task = kwargs.get("task")
@@ -65,17 +85,74 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
 
     def update(self) -> Status:
         assert self.task is not None, f"{self.name}: setup() was not called"
-        self.feedback_message = ""  # never show last tick's message as this tick's
         try:
-            return self.step()
+            if self._routine is None:
+                self.feedback_message = ""  # never show the last run's message as this one's
+                out = self.step()
+                if not isinstance(out, Generator):
+                    return out
+                self._routine = out
+            return self._resume()
         except HalError as exc:
+            self._abandon()
             self.feedback_message = f"device error: {exc}"
             self.bb.fault = DeviceFaultRecord(exc.device, exc.operation, type(exc).__name__, exc.detail, self.name)
             self.task.emit("fault", node=self.name, device=exc.device, operation=exc.operation,
                            error=type(exc).__name__, detail=exc.detail)
             return Status.FAILURE
 
-    def step(self) -> Status:
+    def _resume(self) -> Status:
+        """Poll the action the routine waits on; once it is done, run the routine to its
+        next action (RUNNING) or its end (its status)."""
+        assert self._routine is not None
+        reply, error = None, None
+        action = self._action
+        if action is not None:
+            action.poll(self.task.tick_s)
+            if action.running:
+                return Status.RUNNING
+            self._action = None
+            if action.state is ActionState.SUCCEEDED:
+                reply = action.result
+            else:
+                error = action.error or ActionStopped(action.device, action.operation, "stopped")
+        try:
+            item = self._routine.throw(error) if error is not None else self._routine.send(reply)
+        except StopIteration as done:
+            self._routine = None
+            if not isinstance(done.value, Status):
+                raise TypeError(f"{self.name}: step() returned {done.value!r}, not a Status") from None
+            return done.value
+        except BaseException:
+            self._routine = None
+            raise
+        if not isinstance(item, Action):
+            self._abandon()
+            raise TypeError(f"{self.name}: step() yielded {item!r}; a behaviour yields the actions it starts")
+        self._action = item
+        return Status.RUNNING
+
+    def _abandon(self) -> None:
+        """Stop the running action where it is and close the routine (its `finally`s run)."""
+        action, routine = self._action, self._routine
+        self._action, self._routine = None, None
+        try:
+            if action is not None:
+                action.stop()
+        finally:
+            if routine is not None:
+                routine.close()
+
+    def terminate(self, new_status: Status) -> None:
+        """Halted while running (`new_status` INVALID): stop what this behaviour started."""
+        if self._routine is not None or self._action is not None:
+            running = self._action
+            self._abandon()
+            if new_status is Status.INVALID and self.task is not None:
+                self.task.emit("halted", node=self.name,
+                               action=None if running is None else f"{running.device}.{running.operation}")
+
+    def step(self) -> Status | Generator:
         raise NotImplementedError
 
     def source(self) -> str:
@@ -91,10 +168,11 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
             return dict(self.task.masses)
         return {n: m for n, m in self.task.masses.items() if n in listed}
 
-    def weigh(self, scale) -> float:
+    def weigh(self, scale) -> Generator:
         """Grams on `scale` once it settles (within `MotionSettings.scale_timeout_s`); when it
-        never settles, the last reading, and the trace says so (a `scale_unsettled` event)."""
-        r = scale.stable_reading(self.task.motion.scale_timeout_s)
+        never settles, the last reading, and the trace says so (a `scale_unsettled` event).
+        A routine: `grams = yield from self.weigh(scale)`."""
+        r = yield scale.start_stable_reading(self.task.motion.scale_timeout_s)
         if not r.stable:
             self.task.emit("scale_unsettled", node=self.name, scale=scale.name, grams=round(float(r.grams), 1),
                            waited_s=self.task.motion.scale_timeout_s)

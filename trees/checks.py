@@ -22,9 +22,10 @@ BY_WEIGHT_KG = 0.008  # a dropped object is named by weight only when one candid
 
 
 def report_drop(behaviour: TaskBehaviour, name: str | None = None, where: str | None = None,
-                name_by_weight: bool = True) -> str:
+                name_by_weight: bool = True):
     """The tool lost its object: release the tool, say where the source scale puts it, tell
-    the tracker; returns the feedback line. The arm goes home first: the next capture needs
+    the tracker; returns the feedback line (a routine, run as one critical stretch: a
+    stop waits for the tracker to be told). The arm goes home first: the next capture needs
     it there, and by then what fell has come to rest where a scale can weigh it.
 
     Back in the source (its scale is back at its reading before the pick): the source is
@@ -34,15 +35,21 @@ def report_drop(behaviour: TaskBehaviour, name: str | None = None, where: str | 
     did, leaves the source in the tracker (it fell outside every bin).
     """
     task = behaviour.task
+    with task.critical():
+        return (yield from _report_drop(behaviour, name, where, name_by_weight))
+
+
+def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, name_by_weight: bool):
+    task = behaviour.task
     cell = task.cell
-    stop_holding(cell)
-    cell.arm.move_to(above(cell.arm.pose().xyz, task.motion.safe_z))
-    cell.arm.home()  # out of the way, and by then what fell has landed on a scale
+    yield from stop_holding(cell)
+    yield cell.arm.start_move_to(above(cell.arm.pose().xyz, task.motion.safe_z))
+    yield cell.arm.start_home()  # out of the way, and by then what fell has landed on a scale
     source = behaviour.source()
     scale, before = cell.scale_of(source), behaviour.read("source_grams_before")
     back, by_weight = None, False
     if scale is not None and before is not None:
-        lost_kg = (before - behaviour.weigh(scale)) / 1000.0
+        lost_kg = (before - (yield from behaviour.weigh(scale))) / 1000.0
         back = abs(lost_kg) * 1000.0 <= BACK_IN_SOURCE_G
         if not back and name is None and name_by_weight:
             name, by_weight = _by_weight(behaviour, lost_kg), True
@@ -51,7 +58,7 @@ def report_drop(behaviour: TaskBehaviour, name: str | None = None, where: str | 
     if state is not None:
         state.touch(source, task.clock.now())
         if back is False and name is not None and state.where(name) == source:
-            landed = _landed_in(behaviour, name)
+            landed = yield from _landed_in(behaviour, name)
             if landed is not None:  # another bin's scale gained its weight: it fell in there
                 state.move(name, source, landed, task.clock.now())
             else:  # it left for no location
@@ -69,8 +76,8 @@ def report_drop(behaviour: TaskBehaviour, name: str | None = None, where: str | 
     return f"object dropped in transfer: {told}" + (f" ({name}, by weight)" if name and by_weight else "")
 
 
-def _landed_in(behaviour: TaskBehaviour, name: str) -> str | None:
-    """The other location whose scale reads `name`'s weight more than the tracker expects there."""
+def _landed_in(behaviour: TaskBehaviour, name: str):
+    """The other location whose scale reads `name`'s weight more than the tracker expects there (a routine)."""
     task = behaviour.task
     mass = task.state.masses.get(name)
     if mass is None:
@@ -80,7 +87,7 @@ def _landed_in(behaviour: TaskBehaviour, name: str) -> str | None:
         expected = task.state.expected_kg(loc) if loc != behaviour.source() else None
         if scale is None or expected is None:
             continue
-        if abs(behaviour.weigh(scale) / 1000.0 - expected - mass) <= BY_WEIGHT_KG:
+        if abs((yield from behaviour.weigh(scale)) / 1000.0 - expected - mass) <= BY_WEIGHT_KG:
             return loc
     return None
 
@@ -95,10 +102,10 @@ def _by_weight(behaviour: TaskBehaviour, lost_kg: float) -> str | None:
 class StillHolding(TaskBehaviour):
     READS = ("source_grams_before",)
 
-    def step(self) -> Status:
+    def step(self):
         if holding(self.task.cell):
             return Status.SUCCESS
-        self.feedback_message = report_drop(self)
+        self.feedback_message = yield from report_drop(self)
         return Status.FAILURE
 
 
@@ -109,15 +116,15 @@ class SinglePick(TaskBehaviour):
     READS = ("recognition",)
     HEAVIER_THAN_ANY_KG = 0.02  # this much over the heaviest candidate: more than one object
 
-    def step(self) -> Status:
+    def step(self):
         result = self.read("recognition")
         if result is None or not (result.double_pick or self._heavier_than_any(result)):
             return Status.SUCCESS
         cell, motion = self.task.cell, self.task.motion
         source = cell.locations[self.source()]
         centre = np.asarray(source.center, dtype=float)
-        carry_over(cell, centre, motion)
-        lower_and_release(cell, centre, motion)
+        yield from carry_over(cell, centre, motion)
+        yield from lower_and_release(cell, centre, motion)
         self.task.emit("put_back", location=source.name, reason="double pick",
                        measured_kg=result.measured_mass, name=result.name)
         self.feedback_message = (f"double pick ({result.measured_mass * 1000:.0f} g for {result.name or 'unknown'}): "

@@ -1,4 +1,4 @@
-"""Checks that end a task: the source is empty, the goal says it is done, the time budget is spent."""
+"""Checks that end a task: the source is empty, the goal says it is done (the budget: trees/wind_down.py)."""
 from __future__ import annotations
 
 from py_trees.common import Status
@@ -26,16 +26,4 @@ class GoalReached(TaskBehaviour):
         if why:
             self.feedback_message = why
             return Status.SUCCESS
-        return Status.FAILURE
-
-
-class BudgetSpent(TaskBehaviour):
-    """SUCCESS once the task's time budget (on the task clock) is used up."""
-
-    def step(self) -> Status:
-        elapsed = self.task.elapsed()
-        if elapsed >= self.task.budget_s:
-            self.feedback_message = f"budget spent ({elapsed:.0f} s of {self.task.budget_s:.0f} s)"
-            return Status.SUCCESS
-        self.feedback_message = f"{self.task.budget_s - elapsed:.0f} s left"
         return Status.FAILURE

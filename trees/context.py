@@ -6,9 +6,9 @@ clock are typed as protocols: trees depend on their shape, not on the executive.
 """
 from __future__ import annotations
 
-import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Callable, Iterator, Protocol, Sequence
 
 import numpy as np
 
@@ -121,7 +121,28 @@ class TaskContext:
     product_images: dict[str, list] = field(default_factory=dict)  # catalog images, for the target prior
     started_at: float = 0.0
     emit: Callable[..., None] = lambda kind, **data: None  # events for the trace
-    sleep: Callable[[float], None] = time.sleep  # waits (recovery backoff); tests pass a fake
+    tick_s: float = 0.05  # the tick period on `clock`: how far one tick lets a running action go
+    max_attempts: int | None = None  # the attempt limit (None: no limit); `attempts` counts them
+    attempts: int = 0
+    stop_requested: str | None = None  # why the operator asked to stop (the runner sets it)
+    ending: str | None = None  # why the wind-down branch ends the task (trees/wind_down.py)
+    cycles: int = 0  # attempt cycles begun (ChooseSource counts them)
+    _critical: int = 0
 
     def elapsed(self) -> float:
         return self.clock.now() - self.started_at
+
+    @contextmanager
+    def critical(self) -> Iterator[None]:
+        """A stretch the wind-down branch waits for rather than halts: what the cell does
+        in it and what the state tracker is told must not come apart (an object let go
+        and not yet tracked). Keep it short: a stop waits for it."""
+        self._critical += 1
+        try:
+            yield
+        finally:
+            self._critical -= 1
+
+    @property
+    def in_critical(self) -> bool:
+        return self._critical > 0

@@ -18,7 +18,7 @@ from perception.target_prior import target_histogram, target_likelihood
 from perception.types import Bounds, CameraView, GraspProposal
 from trees.base import TaskBehaviour
 from trees.motion import above
-from trees.tools import can_grasp
+from trees.tools import can_grasp, capture_all
 
 FLOOR_MARGIN = 0.006  # metres above the bin floor that count as an object
 WALL_MARGIN = 0.01  # metres inside the walls
@@ -63,6 +63,7 @@ class ChooseSource(TaskBehaviour):
     WRITES = ("source",)
 
     def step(self) -> Status:
+        self.task.cycles += 1
         goal = self.task.goal
         source = goal.next_source() if goal is not None else self.task.cell.source()
         if source is None:
@@ -80,15 +81,15 @@ class CaptureSource(TaskBehaviour):
 
     WRITES = ("frames", "source_grams_before")
 
-    def step(self) -> Status:
+    def step(self):
         cell = self.task.cell
         source = self.source()
-        cell.arm.move_to(above(cell.arm.pose().xyz, self.task.motion.safe_z))
-        cell.arm.home()
-        frames = [cam.capture() for cam in cell.cameras_of(source)]
+        yield cell.arm.start_move_to(above(cell.arm.pose().xyz, self.task.motion.safe_z))
+        yield cell.arm.start_home()
+        frames = yield from capture_all(cell.cameras_of(source))
         self.bb.frames = frames
         scale = cell.scale_of(source)
-        self.bb.source_grams_before = self.weigh(scale) if scale is not None else None
+        self.bb.source_grams_before = (yield from self.weigh(scale)) if scale is not None else None
         self.feedback_message = f"{len(frames)} frames of {source}"
         return Status.SUCCESS
 

@@ -90,7 +90,7 @@ class PickWithPrimitives(TaskBehaviour):
             if refused:
                 reasons.append(refused)
                 continue
-            outcome = primitive.execute(cell, proposal, motion, place)
+            outcome = yield from primitive.execute(cell, proposal, motion, place)
             if outcome.aborted:  # it never got to try: suppressed like an unsafe approach, no attempt
                 self.task.planner.reject(proposal, outcome.reason)
                 self.task.emit("rejected", primitive=proposal.primitive, reason=outcome.reason,
@@ -100,10 +100,10 @@ class PickWithPrimitives(TaskBehaviour):
             pick = None
             if outcome.success:
                 pick = Pick(proposal, outcome.axis, outcome.contact, primitive.tool)  # type: ignore[arg-type]
-                if not lift(cell, pick, motion):
+                if not (yield from lift(cell, pick, motion)):
                     outcome = Outcome(False, "lost during lift", None, outcome.axis, outcome.reading)
-                elif self._two_or_more():  # weighed before leaving the bin: back in at once
-                    lower_and_release(cell, np.asarray(pick.contact.xyz, dtype=float), motion)
+                elif (yield from self._two_or_more()):  # weighed before leaving the bin: back in at once
+                    yield from lower_and_release(cell, np.asarray(pick.contact.xyz, dtype=float), motion)
                     outcome = Outcome(False, "double pick", None, outcome.axis, outcome.reading)
             if outcome.reason == LEAK:
                 self._remember_leak(proposal)
@@ -133,13 +133,13 @@ class PickWithPrimitives(TaskBehaviour):
         radius = self.task.motion.disturbance_radius
         return any(float(np.linalg.norm(xy - d)) < radius for d in disturbed)
 
-    def _two_or_more(self) -> bool:
-        """The source scale lost more than any one item it holds weighs."""
+    def _two_or_more(self):
+        """The source scale lost more than any one item it holds weighs (a routine)."""
         scale, before = self.task.cell.scale_of(self.source()), self.read("source_grams_before")
         if scale is None or before is None:
             return False
         masses = self.candidate_masses().values()
-        lost_kg = (before - self.weigh(scale)) / 1000.0
+        lost_kg = (before - (yield from self.weigh(scale))) / 1000.0
         return bool(masses) and lost_kg > max(masses) + self.HEAVIER_THAN_ANY_KG
 
     def _refused(self, primitive, proposal, place: Place) -> str:
@@ -161,6 +161,7 @@ class PickWithPrimitives(TaskBehaviour):
     def _attempt(self, proposal, outcome: Outcome) -> str:
         """Tell the planner and the trace how one alternative went; returns a feedback line."""
         self.task.planner.record(proposal, outcome.success, outcome.reason)
+        self.task.attempts += 1
         jaws = proposal.primitive in ("grasp-down", "flush-grasp")
         extra = ({"width_m": round(float(outcome.reading), 4)} if jaws
                  else {"vacuum_kpa": round(float(outcome.reading), 2)})
@@ -171,8 +172,8 @@ class PickWithPrimitives(TaskBehaviour):
         return f"{proposal.primitive} {outcome.reason} ({shown})"
 
 
-def lift(cell, pick: Pick, motion) -> bool:
-    """Back out along the approach axis and up to travel height; True if the tool still holds.
+def lift(cell, pick: Pick, motion):
+    """Back out along the approach axis and up to travel height; True if the tool still holds (a routine).
 
     The jaws keep their angle and go straight up; the cup backs out against its approach.
     A lost object leaves the tool released (vacuum off, jaws open).
@@ -181,12 +182,12 @@ def lift(cell, pick: Pick, motion) -> bool:
     back = pose_along(pick.contact.xyz, np.asarray(pick.axis), motion.approach_distance)
     # out of the clutter slowly (neighbours drag on the object), then at travel speed
     if pick.tool == GRIPPER_TOOL:
-        arm.move_to(Pose(back.position, pick.contact.orientation), motion.approach_speed)
-        arm.move_to(Pose.from_arrays((back.xyz[0], back.xyz[1], motion.safe_z), pick.contact.orientation))
+        yield arm.start_move_to(Pose(back.position, pick.contact.orientation), motion.approach_speed)
+        yield arm.start_move_to(Pose.from_arrays((back.xyz[0], back.xyz[1], motion.safe_z), pick.contact.orientation))
     else:
-        arm.move_to(back, motion.approach_speed)
-        arm.move_to(above(back.xyz, motion.safe_z))
+        yield arm.start_move_to(back, motion.approach_speed)
+        yield arm.start_move_to(above(back.xyz, motion.safe_z))
     if holding(cell):
         return True
-    stop_holding(cell)
+    yield from stop_holding(cell)
     return False

@@ -18,7 +18,7 @@ class PlaceInStorage(TaskBehaviour):
     READS = ("recognition", "source_grams_before")
     WRITES = ("placed",)
 
-    def step(self) -> Status:
+    def step(self):
         cell, motion, planner = self.task.cell, self.task.motion, self.task.planner
         arm = cell.arm
         recognition = self.read("recognition")
@@ -27,31 +27,39 @@ class PlaceInStorage(TaskBehaviour):
         bin_name = goal.destination(name, self.source()) if goal is not None else planner.choose_bin(cell.storage())
         loc = cell.locations[bin_name]
         scale = cell.scale_of(bin_name)
-        before = self.weigh(scale) if scale is not None else None
+        before = (yield from self.weigh(scale)) if scale is not None else None
         spot = planner.place_spot(loc.center, loc.size, planner.placed(bin_name))
-        carry_over(cell, spot, motion)
+        yield from carry_over(cell, spot, motion)
         if not holding(cell):  # lost on the way here: nothing to place, and the tracker must know
-            self.feedback_message = report_drop(self, name, where="on the way to the destination",
-                                                name_by_weight=False)
+            self.feedback_message = yield from report_drop(self, name, where="on the way to the destination",
+                                                           name_by_weight=False)
             return Status.FAILURE
-        down = lower_and_release(cell, spot, motion)
-        gained = None if before is None else (self.weigh(scale) - before) / 1000.0
+        with self.task.critical():  # let go and tracked belong together
+            change = []
+            down = yield from lower_and_release(cell, spot, motion,
+                                                released=lambda: change.append(self._moved(name, bin_name)))
+            gained = None if before is None else ((yield from self.weigh(scale)) - before) / 1000.0
         expected = self.task.masses.get(name) if name else None
         confirmed = gained is None or expected is None or gained >= CONFIRM_FRACTION * expected
         self.bb.placed = {"bin": bin_name, "name": name, "gained_kg": gained, "confirmed": confirmed}
         self.task.emit("place", bin=bin_name, name=name, gained_kg=None if gained is None else round(gained, 4),
                        confirmed=confirmed, contact=down.hit)
-        self._track(name, bin_name, recognition, gained)
+        if change and change[0] is not None:
+            self._check(change[0], bin_name, recognition, gained)
         self.feedback_message = f"{name or 'unknown'} in {bin_name}" + ("" if confirmed else " (scale disagrees)")
         return Status.SUCCESS
 
-    def _track(self, name: str | None, bin_name: str, recognition, gained: float | None) -> None:
-        """Tell the state tracker, and check the move against both scales."""
+    def _moved(self, name: str | None, bin_name: str):
+        """Tell the state tracker the object is in `bin_name` (the moment it is let go)."""
         state = self.task.state
         if state is None:
-            return
+            return None
+        return state.move(name or "unknown", self.source(), bin_name, self.task.clock.now())
+
+    def _check(self, change, bin_name: str, recognition, gained: float | None) -> None:
+        """Check the tracked move against both scales."""
+        state = self.task.state
         source = self.source()
-        change = state.move(name or "unknown", source, bin_name, self.task.clock.now())
         measured = {}
         if recognition is not None and recognition.measured_mass is not None:
             measured[source] = -recognition.measured_mass

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hal.actions import Routine
 from hal.cell import Cell
 from hal.types import Pose
 from perception.types import FLUSH_GRASP, GRASP_DOWN, SUCTION_DOWN, SUCTION_SIDE
@@ -63,15 +64,15 @@ class Place:
         return Place(float(cz), (cx - sx / 2, cx + sx / 2), (cy - sy / 2, cy + sy / 2))
 
 
-def descend_to(cell: Cell, pre: Pose, motion: MotionSettings) -> bool:
+def descend_to(cell: Cell, pre: Pose, motion: MotionSettings) -> Routine:
     """Down from travel height to the pre-approach pose, guarded: True if the way was clear.
 
     Something in the way (a taller neighbour, the arm's own tool over a wall) stops the
     tool instead of being pushed or knocked out of the bin; the tool goes back up.
     """
-    result = cell.arm.guarded_move(pre, motion.descend_speed)
+    result = yield cell.arm.start_guarded_move(pre, motion.descend_speed)
     if result.hit:
-        cell.arm.move_to(above(result.pose.xyz, motion.safe_z, DOWN))
+        yield cell.arm.start_move_to(above(result.pose.xyz, motion.safe_z, DOWN))
         return False
     return True
 
@@ -127,24 +128,25 @@ class SuctionPrimitive:
         _, pre, goal = self._targets(proposal, motion, place)
         return [pre, goal]
 
-    def execute(self, cell: Cell, proposal, motion: MotionSettings, place: Place) -> Outcome:
+    def execute(self, cell: Cell, proposal, motion: MotionSettings, place: Place) -> Routine:
+        """A routine (yields the actions it starts); returns the Outcome."""
         arm, suction = cell.arm, cell.suction
         axis, pre, goal = self._targets(proposal, motion, place)
-        arm.move_to(above(arm.pose().xyz, motion.safe_z))
-        use_tool(cell, self.tool)
-        arm.move_to(above(pre.xyz, motion.safe_z, axis))
+        yield arm.start_move_to(above(arm.pose().xyz, motion.safe_z))
+        yield from use_tool(cell, self.tool)
+        yield arm.start_move_to(above(pre.xyz, motion.safe_z, axis))
         axis_t = tuple(float(v) for v in axis)
-        if not descend_to(cell, pre, motion):
+        if not (yield from descend_to(cell, pre, motion)):
             return Outcome(False, BLOCKED, None, axis_t, 0.0, aborted=True)  # type: ignore[arg-type]
-        result = arm.guarded_move(goal, motion.approach_speed)
+        result = yield arm.start_guarded_move(goal, motion.approach_speed)
         if not result.hit:
-            arm.move_to(pre)
+            yield arm.start_move_to(pre)
             return Outcome(False, "no contact", None, axis_t, 0.0)  # type: ignore[arg-type]
-        reading = suction.on()
+        reading = yield suction.start_on()
         if reading.sealed:
             return Outcome(True, "sealed", result.pose, axis_t, reading.vacuum_kpa)  # type: ignore[arg-type]
-        stop_holding(cell)
-        arm.move_to(pre)
+        yield from stop_holding(cell)
+        yield arm.start_move_to(pre)
         # some vacuum but no seal: air leaks through the surface itself (porous, perforated)
         reason = LEAK if reading.vacuum_kpa >= motion.leak_kpa else "no seal"
         return Outcome(False, reason, None, axis_t, reading.vacuum_kpa)  # type: ignore[arg-type]
@@ -186,23 +188,24 @@ class GraspPrimitive:
         _, pre, goal, _ = self._targets(proposal, motion, place)
         return [pre, goal]
 
-    def execute(self, cell: Cell, proposal, motion: MotionSettings, place: Place) -> Outcome:
+    def execute(self, cell: Cell, proposal, motion: MotionSettings, place: Place) -> Routine:
+        """A routine (yields the actions it starts); returns the Outcome."""
         arm, gripper = cell.arm, cell.gripper
         travel, pre, goal, opening = self._targets(proposal, motion, place)
-        arm.move_to(above(arm.pose().xyz, motion.safe_z))
-        use_tool(cell, self.tool)
-        gripper.open(opening)  # type: ignore[union-attr]
-        arm.move_to(travel)
+        yield arm.start_move_to(above(arm.pose().xyz, motion.safe_z))
+        yield from use_tool(cell, self.tool)
+        yield gripper.start_open(opening)  # type: ignore[union-attr]
+        yield arm.start_move_to(travel)
         axis = tuple(float(v) for v in DOWN)
-        if not descend_to(cell, pre, motion):
+        if not (yield from descend_to(cell, pre, motion)):
             return Outcome(False, BLOCKED, None, axis, opening, aborted=True)  # type: ignore[arg-type]
-        result = arm.guarded_move(goal, motion.approach_speed)
-        reading = gripper.close_jaws()  # type: ignore[union-attr]
+        result = yield arm.start_guarded_move(goal, motion.approach_speed)
+        reading = yield gripper.start_close_jaws()  # type: ignore[union-attr]
         too_wide = reading.width > float(proposal.width) + motion.grasp_width_tolerance
         if reading.object_detected and not too_wide:
             return Outcome(True, "grasped", result.pose, axis, reading.width)  # type: ignore[arg-type]
-        stop_holding(cell)
-        arm.move_to(pre)
+        yield from stop_holding(cell)
+        yield arm.start_move_to(pre)
         # wider than the object the proposal saw: the closing fingers swept a neighbour in
         reason = "wider than proposed" if reading.object_detected else "closed on nothing"
         return Outcome(False, reason, None, axis, reading.width)  # type: ignore[arg-type]

@@ -9,7 +9,7 @@ from trees.base import TaskBehaviour
 from hal.types import Pose
 from trees.motion import above, turned_about_z
 from trees.perceive import frame_to_view
-from trees.tools import carry
+from trees.tools import capture_all, carry
 
 
 class PresentToCameras(TaskBehaviour):
@@ -17,14 +17,14 @@ class PresentToCameras(TaskBehaviour):
 
     WRITES = ("recognition_frames", "tcp_at_capture")
 
-    def step(self) -> Status:
+    def step(self):
         cell, motion = self.task.cell, self.task.motion
         arm = cell.arm
         point = np.asarray(cell.recognition.present_point, dtype=float)
-        carry(cell, above(arm.pose().xyz, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
-        carry(cell, above(point, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
-        pose = carry(cell, point, jaws_speed=motion.carry_speed_jaws)
-        self.bb.recognition_frames = [cell.camera(name).capture() for name in cell.recognition.cameras]
+        yield from carry(cell, above(arm.pose().xyz, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
+        yield from carry(cell, above(point, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
+        pose = yield from carry(cell, point, jaws_speed=motion.carry_speed_jaws)
+        self.bb.recognition_frames = yield from capture_all([cell.camera(n) for n in cell.recognition.cameras])
         self.bb.tcp_at_capture = pose.xyz
         self.feedback_message = f"{len(cell.recognition.cameras)} recognition frames"
         return Status.SUCCESS
@@ -47,7 +47,7 @@ class Recognize(TaskBehaviour):
     PRESENTATIONS = 2
     WEIGHT_CANDIDATES = 3
 
-    def step(self) -> Status:
+    def step(self):
         cell = self.task.cell
         distances: dict[str, float] = {}
         seen = self._look(self.bb.recognition_frames, self.bb.tcp_at_capture, distances)
@@ -55,7 +55,7 @@ class Recognize(TaskBehaviour):
         scale = cell.scale_of(self.source())
         before = self.bb.source_grams_before
         if scale is not None and before is not None:
-            measured = (before - self.weigh(scale)) / 1000.0
+            measured = (before - (yield from self.weigh(scale))) / 1000.0
         if not seen and measured is None:
             self.feedback_message = "object not visible and no scale"
             return Status.FAILURE
@@ -65,7 +65,7 @@ class Recognize(TaskBehaviour):
         result = identify(self._among(distances, allowed), measured, masses, visual_temperature=temperature)
         presentations, method = 1, "images and weight"
         while self._ambiguous(result) and presentations < self.PRESENTATIONS:
-            seen += self._present_again(presentations, distances)
+            seen += yield from self._present_again(presentations, distances)
             presentations += 1
             result = identify(self._among(distances, allowed), measured, masses, visual_temperature=temperature)
         if self._ambiguous(result) and measured is not None:
@@ -104,11 +104,11 @@ class Recognize(TaskBehaviour):
         learned one embeds them in one batch and fuses them)."""
         return self.task.recognizer.view_distances([frame_to_view(f) for f in frames], tcp, distances)
 
-    def _present_again(self, turn: int, distances: dict[str, float]) -> int:
-        """Turn the object a quarter more about the tool axis and look again."""
+    def _present_again(self, turn: int, distances: dict[str, float]):
+        """Turn the object a quarter more about the tool axis and look again (a routine)."""
         cell = self.task.cell
         point = np.asarray(cell.recognition.present_point, dtype=float)
-        pose = cell.arm.move_to(Pose.from_arrays(point, turned_about_z(above(point, point[2]).orientation,
-                                                                         turn * np.pi / 2)))
-        frames = [cell.camera(name).capture() for name in cell.recognition.cameras]
+        pose = yield cell.arm.start_move_to(Pose.from_arrays(point, turned_about_z(above(point, point[2]).orientation,
+                                                                                   turn * np.pi / 2)))
+        frames = yield from capture_all([cell.camera(n) for n in cell.recognition.cameras])
         return self._look(frames, pose.xyz, distances)

@@ -17,6 +17,7 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
+from hal.actions import Timer
 from hal.errors import HalError
 from hal.interfaces import Arm, LifecycleState
 from trees.base import TaskBehaviour
@@ -44,7 +45,7 @@ class RecoverDevice(TaskBehaviour):
 
     WRITES = ("fault",)
 
-    def step(self) -> Status:
+    def step(self):
         fault = self.read("fault")
         device = self.task.cell.devices.get(fault.device)
         if device is None:
@@ -55,12 +56,12 @@ class RecoverDevice(TaskBehaviour):
         last_error = ""
         for wait in BACKOFF_S:
             tries += 1
-            self.task.sleep(wait)
+            yield Timer(wait, self.task.clock.now)  # RUNNING while it waits, on the run's clock
             try:
                 if device.state is not LifecycleState.ACTIVE:
                     device.recover()
                 if isinstance(device, Arm):
-                    self._home_and_put_back(device)
+                    yield from self._home_and_put_back(device)
                 break
             except HalError as exc:
                 last_error = str(exc)
@@ -73,16 +74,16 @@ class RecoverDevice(TaskBehaviour):
         self.feedback_message = f"{device.name} recovered after {tries} {'try' if tries == 1 else 'tries'}"
         return Status.SUCCESS
 
-    def _home_and_put_back(self, arm: Arm) -> None:
+    def _home_and_put_back(self, arm: Arm):
         cell, motion = self.task.cell, self.task.motion
-        arm.move_to(above(arm.pose().xyz, motion.safe_z))
+        yield arm.start_move_to(above(arm.pose().xyz, motion.safe_z))
         if holding(cell):  # still holding: back where it came from, then start over
             source = cell.locations[self.source()]
             centre = np.asarray(source.center, dtype=float)
-            carry_over(cell, centre, motion)
-            lower_and_release(cell, centre, motion)
+            yield from carry_over(cell, centre, motion)
+            yield from lower_and_release(cell, centre, motion)
             self.task.emit("put_back", location=source.name, reason="arm fault")
-        arm.home()
+        yield arm.start_home()
 
 
 def create_recovery_tree() -> py_trees.behaviour.Behaviour:

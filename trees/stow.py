@@ -2,11 +2,14 @@
 
     stow (selector)                          pick (selector)
     ├── source empty?                        ├── order fulfilled?    (the goal: every ordered
-    ├── budget spent?                        │                        item in its box)
-    ├── keep going (SuccessIsRunning)        ├── budget spent?
-    │   └── attempt                          ├── keep going ── attempt
-    └── recovered (SuccessIsRunning)         └── recovered ── recover
-        └── recover
+    ├── wind down                            │                        item in its box)
+    │   ├── time to stop?                    ├── wind down
+    │   └── put down what is held            └── work
+    └── work (selector, memory)                  ├── keep going ── attempt
+        ├── keep going (SuccessIsRunning)        └── recovered ── recover
+        │   └── attempt
+        └── recovered (SuccessIsRunning)
+            └── recover
 
     attempt (sequence, memory)
     ├── choose source      (stow: the tote; pick: the bin with the most wanted items)
@@ -22,23 +25,31 @@
     ├── single pick?       (a double pick goes back into the source)
     └── place              (the goal's destination: a storage bin, the order's box, or
                             back into another bin for a non-target)
-    recover: trees/recovery.py (device faults)
+    recover: trees/recovery.py (device faults); wind down: trees/wind_down.py (budget
+    spent, attempts used, operator stop: put down what is held, then end)
 
-One tick is one attempt. The root returns SUCCESS when the task is finished, RUNNING
-after a successful attempt or a recovered fault (the task goes on) and FAILURE after a
-failed attempt (the runner ticks again; the planner remembers the failure).
+An attempt runs over many ticks: its behaviours return RUNNING while their actions run
+(trees/base.py). The root is a selector without memory, so every tick looks at the
+finishing conditions first and the wind-down branch preempts a running attempt (halting
+it) as soon as the budget is spent or a stop is asked for. `work` has memory: a running
+recovery goes on until it is done, rather than the attempt starting over above it, and
+after a failed attempt the recovery runs. The root returns SUCCESS when
+the task is finished or wound down, RUNNING while an attempt or a recovery runs, after a
+successful attempt or a recovered fault (the task goes on), and FAILURE after a failed
+attempt (the runner ticks again; the planner remembers the failure).
 """
 from __future__ import annotations
 
 import py_trees
 
 from trees.checks import SinglePick, StillHolding
-from trees.conditions import BudgetSpent, GoalReached, SourceEmpty
+from trees.conditions import GoalReached, SourceEmpty
 from trees.perceive import CaptureSource, ChooseSource, PreferTargets, ProposeGrasps, ProposeSuction
 from trees.pick import PickWithPrimitives, SelectProposal
 from trees.place import PlaceInStorage
 from trees.recognize import PresentToCameras, Recognize
 from trees.recovery import create_recovery_tree
+from trees.wind_down import create_wind_down
 
 
 def create_attempt() -> py_trees.behaviour.Behaviour:
@@ -62,9 +73,11 @@ def create_attempt() -> py_trees.behaviour.Behaviour:
 def _task_tree(name: str, done: py_trees.behaviour.Behaviour) -> py_trees.behaviour.Behaviour:
     return py_trees.composites.Selector(name, memory=False, children=[
         done,
-        BudgetSpent("budget spent?"),
-        py_trees.decorators.SuccessIsRunning("keep going", create_attempt()),
-        py_trees.decorators.SuccessIsRunning("recovered", create_recovery_tree()),
+        create_wind_down(),
+        py_trees.composites.Selector("work", memory=True, children=[
+            py_trees.decorators.SuccessIsRunning("keep going", create_attempt()),
+            py_trees.decorators.SuccessIsRunning("recovered", create_recovery_tree()),
+        ]),
     ])
 
 

@@ -1,5 +1,8 @@
 """Which tool holds the object, and how to ask it: one place for tool-specific checks.
 
+The helpers that act are routines (generators yielding HAL actions): a behaviour's
+`step()` runs them with `yield from` (trees/base.py).
+
 The ARC cell's end-effector carries a suction cup and parallel jaws. The arm's active
 tool (`Arm.tool`) says which one holds what was picked: "gripper" means the jaws hold
 it (the fingers stopped on something), anything else (the sim's "suction", a
@@ -7,8 +10,11 @@ single-tool arm's "tool0") means the suction cup does (the seal flag).
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
+from hal.actions import Routine
 from hal.cell import Cell
 from hal.types import Pose
 from trees.motion import above
@@ -22,10 +28,10 @@ def can_grasp(cell: Cell) -> bool:
     return cell.gripper is not None and GRIPPER_TOOL in cell.arm.tools()
 
 
-def use_tool(cell: Cell, name: str) -> None:
+def use_tool(cell: Cell, name: str) -> Routine:
     """Make `name` the arm's tool when the arm has tools by that name (else leave it be)."""
     if name in cell.arm.tools() and cell.arm.tool != name:
-        cell.arm.set_tool(name)
+        yield cell.arm.start_set_tool(name)
 
 
 def gripping(cell: Cell) -> bool:
@@ -33,17 +39,23 @@ def gripping(cell: Cell) -> bool:
     return cell.arm.tool == GRIPPER_TOOL and cell.gripper is not None
 
 
-def carry(cell: Cell, target_xyz, speed: float | None = None, jaws_speed: float | None = None):
+def carry(cell: Cell, target_xyz, speed: float | None = None, jaws_speed: float | None = None) -> Routine:
     """Move the held object to `target_xyz` pointing down: the cup at the arm's speed; the
     jaws keep their angle about z (turning would swing the object about the fingers) at
-    `jaws_speed` (a friction grip is carried more gently than a sealed cup)."""
-    from hal.types import Pose
-    from trees.motion import above
-
+    `jaws_speed` (a friction grip is carried more gently than a sealed cup). Returns the
+    pose reached."""
     arm = cell.arm
     if gripping(cell):
-        return arm.move_to(Pose.from_arrays(target_xyz, arm.pose().orientation), jaws_speed)
-    return arm.move_to(above(target_xyz, float(target_xyz[2])), speed)
+        return (yield arm.start_move_to(Pose.from_arrays(target_xyz, arm.pose().orientation), jaws_speed))
+    return (yield arm.start_move_to(above(target_xyz, float(target_xyz[2])), speed))
+
+
+def capture_all(cameras) -> Routine:
+    """Capture each camera in turn; returns the frames."""
+    frames = []
+    for camera in cameras:
+        frames.append((yield camera.start_capture()))
+    return frames
 
 
 def holding(cell: Cell) -> bool:
@@ -53,36 +65,40 @@ def holding(cell: Cell) -> bool:
     return cell.suction.reading().sealed
 
 
-def let_go(cell: Cell) -> None:
+def let_go(cell: Cell) -> Routine:
     """Release whatever the active tool holds: vacuum off and blow off, or open the jaws."""
     if gripping(cell):
-        cell.gripper.open()  # type: ignore[union-attr]
+        yield cell.gripper.start_open()  # type: ignore[union-attr]
     else:
-        cell.suction.release()
+        yield cell.suction.start_release()
 
 
-def stop_holding(cell: Cell) -> None:
+def stop_holding(cell: Cell) -> Routine:
     """After a failed pick: vacuum off / jaws open, so the next try starts clean."""
     if gripping(cell):
-        cell.gripper.open()  # type: ignore[union-attr]
+        yield cell.gripper.start_open()  # type: ignore[union-attr]
     else:
-        cell.suction.off()
+        yield cell.suction.start_off()
 
 
-def carry_over(cell: Cell, spot: np.ndarray, motion) -> None:
+def carry_over(cell: Cell, spot: np.ndarray, motion) -> Routine:
     """Up to travel height and over `spot`, holding the object as the tool needs."""
-    carry(cell, above(cell.arm.pose().xyz, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
-    carry(cell, above(spot, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
+    yield from carry(cell, above(cell.arm.pose().xyz, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
+    yield from carry(cell, above(spot, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
 
 
-def lower_and_release(cell: Cell, spot: np.ndarray, motion):
-    """Guarded descent until the held object (or the tool) touches, release, back up.
+def lower_and_release(cell: Cell, spot: np.ndarray, motion, released: Callable[[], None] | None = None) -> Routine:
+    """Guarded descent until the held object (or the tool) touches, release, back up;
+    returns the guarded move's result. `released()` is called the moment the tool has
+    let go (the state tracker is told then, before the tool goes back up).
 
     Never let go from travel height: a dropped object can bounce out of its bin.
     """
     arm = cell.arm
-    down = arm.guarded_move(Pose.from_arrays(np.asarray(spot, float) + np.array([0, 0, 0.005]),
-                                             arm.pose().orientation), motion.place_speed)
-    let_go(cell)
-    arm.move_to(above(down.pose.xyz, motion.safe_z))
+    down = yield arm.start_guarded_move(Pose.from_arrays(np.asarray(spot, float) + np.array([0, 0, 0.005]),
+                                                         arm.pose().orientation), motion.place_speed)
+    yield from let_go(cell)
+    if released is not None:
+        released()
+    yield arm.start_move_to(above(down.pose.xyz, motion.safe_z))
     return down

@@ -45,14 +45,20 @@ def test_the_viewer_loads_offline_with_a_timeline_row_per_node(chromium, browser
     assert rows == [n.id for n in trace.nodes]
     labels = page.evaluate("[...document.querySelectorAll('#rows .tl-label')].map(l => l.textContent)")
     assert [l.split(" ", 1)[1] for l in labels] == [n.name for n in trace.nodes]
-    # each ticked node's cell is painted in its status colour; a node not ticked is blank
+    # each ticked node's cell is painted in its status colour. A run has more ticks than
+    # the zoomed-out row has pixels, so look where a node kept one status for a few
+    # ticks in a row (a pixel then shows that status alone), away from the selected tick
     ticks = len(trace.ticks)
-    for tick in (trace.ticks[0], trace.ticks[-1]):
+    checked = 0
+    for i in (ticks // 3, ticks // 2, 2 * ticks // 3):
         for node in trace.nodes:
-            visit = tick.visits.get(node.id)
-            got = pixel(page, node.id, tick.index, ticks)
-            if visit is not None:
-                assert max(abs(a - b) for a, b in zip(got, COLORS[visit.status])) < 40, (node.name, got)
+            near = [trace.ticks[j].visits.get(node.id) for j in range(i - 3, i + 4)]
+            if any(v is None for v in near) or len({v.status for v in near}) != 1:
+                continue
+            got = pixel(page, node.id, i, ticks)
+            assert max(abs(a - b) for a, b in zip(got, COLORS[near[0].status])) < 40, (node.name, i, got)
+            checked += 1
+    assert checked >= 3
     assert page.evaluate("document.getElementById('tree-title').textContent").startswith(f"Tick 1 of {ticks}")
     page.screenshot(ARTIFACTS / "trace-viewer-loaded.png")
 

@@ -51,12 +51,13 @@ def test_a_run_writes_a_valid_trace_with_hal_calls_and_artifacts(small_run):
 
 def test_show_prints_the_tree_at_a_tick_as_plain_text_when_piped(small_run):
     trace = load_trace(small_run)
-    proc = cli("trace", "show", small_run, "--tick", 2)
+    # the first tick that drew the affordance map (its events and artifact are shown too)
+    tick = next(t for t in trace.ticks if t.events and any(a["kind"] == "affordance" for a in t.artifacts))
+    proc = cli("trace", "show", small_run, "--tick", tick.tick)
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
     assert not ANSI.search(out)  # piped: no colour codes
-    assert out.startswith(f"tick 2 of {trace.ticks[-1].tick}")
-    tick = trace.ticks[1]
+    assert out.startswith(f"tick {tick.tick} of {trace.ticks[-1].tick}")
     for visit in tick.visits.values():
         name = trace.nodes[visit.id].name
         symbol = {"SUCCESS": "✔", "FAILURE": "✕", "RUNNING": "*", "INVALID": "-"}[visit.status]
@@ -71,7 +72,7 @@ def test_show_prints_the_tree_at_a_tick_as_plain_text_when_piped(small_run):
 def test_show_filters_by_node_name_and_jumps_to_failures(small_run):
     trace = load_trace(small_run)
     out = cli("trace", "show", small_run, "--tick", 1, "--filter", "pick with primitive").stdout
-    tree = [l for l in out.splitlines() if re.search(r"(\[o\]|\{-\}|\[-\]|-->|-\^-) ", l)]
+    tree = [l for l in out.splitlines() if re.search(r"(\[o\]|\{o\}|\{-\}|\[-\]|-->|-\^-) ", l)]
     assert len(tree) == 1 + len(trace.ancestors(matching_nodes(trace, "pick with primitive")[0]))
     assert "pick with primitive" in tree[-1] and not any("capture source" in l for l in tree)
     failures = cli("trace", "show", small_run, "--failures").stdout

@@ -115,3 +115,4 @@ def scripted():
         return task, events
 
     return make
+

@@ -7,6 +7,7 @@ from py_trees.common import Status
 from executive.state import StateTracker
 from perception.types import RecognitionResult
 from trees.checks import SinglePick, StillHolding
+from ticking import run_to_end
 
 
 @pytest.fixture
@@ -28,8 +29,7 @@ def write(**values):
 
 def tick(behaviour, task):
     behaviour.setup(task=task)
-    behaviour.tick_once()
-    return behaviour.status
+    return run_to_end(behaviour, task)[0]
 
 
 def test_still_holding_passes_while_sealed(cell_with_scale):

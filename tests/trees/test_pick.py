@@ -10,6 +10,7 @@ from hal.interfaces import ParallelGripper
 from hal.types import GripperReading
 from perception.types import GRASP_DOWN, SUCTION_DOWN, SUCTION_SIDE, GraspProposal, SuctionProposal
 from trees.pick import SelectProposal, PickWithPrimitives, approach_axis, overshoot_above_floor
+from ticking import run_to_end
 
 
 def prop(x, y, score, primitive=SUCTION_DOWN, normal=(0.0, 0.0, 1.0), z=0.03):
@@ -29,8 +30,7 @@ def run(behaviour, task, **bb):
         writer.register_key(key=f"/task/{key}", access=py_trees.common.Access.WRITE)
         writer.set(f"/task/{key}", value)
     behaviour.setup(task=task)
-    behaviour.tick_once()
-    return behaviour.status
+    return run_to_end(behaviour, task)[0]
 
 
 def read(key):

@@ -20,6 +20,7 @@ from trees.base import clear_task_blackboard
 from trees.context import TaskContext
 from trees.perceive import CaptureSource, ProposeGrasps, ProposeSuction
 from trees.pick import PickWithPrimitives, SelectProposal
+from ticking import run_to_end
 
 WALL_X = 0.3  # the tote's +x inner wall
 
@@ -66,7 +67,7 @@ def attempt_until_held(cell, tries: int = 6) -> tuple[Planner, list]:
     proposals_seen = []
     for _ in range(tries):
         for b in steps:
-            b.tick_once()
+            run_to_end(b, task)
             if isinstance(b, ProposeGrasps):
                 proposals_seen.append(list(b.bb.proposals))
             if b.status is not Status.SUCCESS:

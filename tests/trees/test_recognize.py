@@ -9,6 +9,7 @@ from hal.interfaces import RGBDCamera
 from hal.types import Intrinsics, RGBDFrame
 from perception.recognition import VISUAL_TEMPERATURE, held_view_distances
 from trees.recognize import Recognize
+from ticking import run_to_end
 
 UP = np.array([[1.0, 0, 0, 0.6], [0, 1.0, 0, 0.0], [0, 0, 1.0, 0.08], [0, 0, 0, 1]])  # at z 0.08, looking up
 
@@ -78,8 +79,7 @@ def station(scripted):
 
 
 def result_of(behaviour):
-    behaviour.tick_once()
-    assert behaviour.status is Status.SUCCESS
+    assert run_to_end(behaviour, behaviour.task)[0] is Status.SUCCESS
     return py_trees.blackboard.Blackboard.get("/task/recognition")
 
 

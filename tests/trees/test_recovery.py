@@ -8,7 +8,8 @@ from hal.faults import FaultSpec, inject
 from hal.interfaces import LifecycleState
 from hal.types import Pose
 from trees.base import TaskBehaviour
-from trees.recovery import create_recovery_tree
+from trees.recovery import BACKOFF_S, create_recovery_tree
+from ticking import run_to_end
 
 
 @pytest.fixture(autouse=True)
@@ -27,18 +28,15 @@ class MoveArm(TaskBehaviour):
 def tick(root, task):
     tree = py_trees.trees.BehaviourTree(root)
     tree.setup(task=task)
-    tree.tick()
-    return tree.root.status
+    return run_to_end(tree, task)[0]
 
 
 def test_arm_fault_is_recovered_homed_and_the_held_object_put_back(scripted):
     task, events = scripted(good_spots=[(0.6, 0.0)])
-    sleeps = []
-    task.sleep = sleeps.append
     arm, suction = task.cell.arm, task.cell.suction
     suction.on()  # holding something at home
     inject(arm, FaultSpec("arm", "move_to", "fault", at=(1,)))
-    root = py_trees.composites.Selector("root", memory=False, children=[MoveArm("move"), create_recovery_tree()])
+    root = py_trees.composites.Selector("root", memory=True, children=[MoveArm("move"), create_recovery_tree()])
     assert tick(root, task) is Status.SUCCESS  # the move failed, the recovery succeeded
     assert arm.state is LifecycleState.ACTIVE
     assert [k for k, _ in events] == ["fault", "put_back", "recovery"]
@@ -48,14 +46,13 @@ def test_arm_fault_is_recovered_homed_and_the_held_object_put_back(scripted):
     assert arm.at.position == (0.6, 0.0, 0.55)  # home
     moves = [pos for kind, pos in arm.log if kind == "move_to"]
     assert (0.0, 0.0, 0.35) in moves  # over the source's centre, where the object was let go
-    assert suction.calls[-1] == "off" and len(sleeps) == 1
+    assert suction.calls[-1] == "off"
+    assert task.clock.now() >= BACKOFF_S[0]  # it waited before reconnecting, on the task clock
     assert py_trees.blackboard.Blackboard.get("/task/fault") is None
 
 
 def test_a_device_that_stays_down_fails_after_backoff(scripted):
     task, events = scripted()
-    sleeps = []
-    task.sleep = sleeps.append
     suction = task.cell.suction
     suction._state = LifecycleState.FAULT
 
@@ -68,7 +65,7 @@ def test_a_device_that_stays_down_fails_after_backoff(scripted):
     from trees.base import DeviceFaultRecord
     writer.set("/task/fault", DeviceFaultRecord("suction", "on", "DeviceDisconnected", "gone", "pick"))
     assert tick(create_recovery_tree(), task) is Status.FAILURE
-    assert len(sleeps) == 3 and sleeps == sorted(sleeps)  # growing backoff
+    assert list(BACKOFF_S) == sorted(BACKOFF_S) and task.clock.now() >= sum(BACKOFF_S)  # growing backoff, all waited
     assert events[-1][0] == "recovery" and not events[-1][1]["ok"] and events[-1][1]["tries"] == 3
 
 

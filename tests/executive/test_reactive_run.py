@@ -1,0 +1,139 @@
+"""The reactive tree on the sim cell: a stop mid-motion, pause and resume, a budget that
+runs out mid-attempt, the bound of one tick. Blob world (tests/executive/blob_world.py)."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from blob_world import blob_deployment
+from executive.config import DEFAULT_DEPLOYMENT, load_deployment
+from executive.control import RunControl, send
+from executive.runner import RunOptions, run_stow
+from executive.trace_model import load_trace
+from hal.backends.sim import READ_SETTLE_S
+from sim.world import TIME_STEP
+
+SEED, OBJECTS = 3, 2
+
+
+def run(tmp_path, run_id: str, **options):
+    deployment = load_deployment(blob_deployment(DEFAULT_DEPLOYMENT, tmp_path))
+    return run_stow(deployment, RunOptions(seed=SEED, objects=OBJECTS, runs_dir=tmp_path / "runs", run_id=run_id,
+                                           **options), lambda line: None)
+
+
+@pytest.fixture(scope="module")
+def plain(tmp_path_factory):
+    """The run every other one is compared with: uninterrupted."""
+    tmp = tmp_path_factory.mktemp("plain")
+    summary = run(tmp, "plain")
+    assert summary["status"] == "finished: source is empty" and summary["state_matches_truth"], summary
+    return summary, load_trace(tmp / "runs" / "plain" / "trace.jsonl")
+
+
+def events(trace, kind):
+    return [e for e in trace.events if e["type"] == kind]
+
+
+class StopWhileCarrying(RunControl):
+    """Asks for a stop a few ticks after the first object is lifted (while it is carried),
+    through the run's control file, as `pickfirst control RUN stop` does."""
+
+    def __init__(self, run_dir, after_ticks: int = 6) -> None:
+        super().__init__(run_dir)
+        self.run_dir, self.countdown = run_dir, None
+        self.after_ticks = after_ticks
+
+    def observe(self, kind, data):
+        if kind == "attempt" and data["success"] and self.countdown is None:
+            self.countdown = self.after_ticks
+
+    def poll(self):
+        if self.countdown is not None:
+            self.countdown -= 1
+            if self.countdown == 0:
+                send(self.run_dir, "stop")
+        return super().poll()
+
+
+def test_a_stop_mid_motion_halts_within_a_tick_puts_the_object_back_and_keeps_the_state_true(tmp_path):
+    run_dir = tmp_path / "runs" / "stop"
+    summary = run(tmp_path, "stop", control=StopWhileCarrying(run_dir))
+    assert summary["status"] == "stopped: operator stop (control file)"
+    assert summary["state_matches_truth"] is True and summary["objects_stowed"] == 0
+    trace = load_trace(run_dir / "trace.jsonl")
+    asked = events(trace, "operator")[0]
+    halted = events(trace, "halted")
+    # the tick that saw the request halted the carry: the arm stopped mid-motion within one tick
+    assert halted and halted[0]["tick"] == asked["tick"] and halted[0]["action"] == "arm.move_to"
+    put_back = events(trace, "put_back")
+    assert put_back and put_back[0]["location"] == "tote" and put_back[0]["tick"] > asked["tick"]
+    assert trace.end["status"] == summary["status"]
+
+
+class PauseAWhile(RunControl):
+    def __init__(self, at_tick: int, polls: int) -> None:
+        super().__init__(None)
+        self.at, self.polls, self.seen, self.paused_polls = at_tick, polls, 0, 0
+
+    def poll(self):
+        if self.paused:
+            self.paused_polls += 1
+            if self.paused_polls >= self.polls:
+                self.paused = False
+                return "resume"
+            return None
+        self.seen += 1
+        if self.seen == self.at:
+            self.paused = True
+            return "pause"
+        return None
+
+
+def test_pause_then_resume_finishes_as_the_uninterrupted_run(tmp_path, plain):
+    control = PauseAWhile(at_tick=120, polls=10)
+    summary = run(tmp_path, "paused", control=control)
+    assert control.paused_polls == 10
+    first, _ = plain
+    for key in ("status", "placed", "attempts", "successes", "sim_s", "state", "state_matches_truth", "ticks"):
+        assert summary[key] == first[key], key
+    trace = load_trace(tmp_path / "runs" / "paused" / "trace.jsonl")
+    assert [e["command"] for e in events(trace, "operator")] == ["pause", "resume"]
+
+
+def test_a_budget_that_runs_out_while_an_object_is_held_ends_safely(tmp_path, plain):
+    _, trace = plain
+    lifted = events(trace, "attempt")
+    lifted = next(e for e in lifted if e["success"])
+    placed = events(trace, "place")[0]
+    clock = {t.tick: t.clock for t in trace.ticks}
+    start = trace.ticks[0].clock
+    # while it is carried to the recognition station, well before it is placed
+    budget = clock[lifted["tick"]] + 0.25 * (clock[placed["tick"]] - clock[lifted["tick"]]) - start
+    summary = run(tmp_path, "budget", budget_s=budget)
+    assert summary["status"].startswith("finished: budget spent")
+    assert summary["state_matches_truth"] is True and summary["objects_stowed"] == 0
+    short = load_trace(tmp_path / "runs" / "budget" / "trace.jsonl")
+    assert events(short, "halted") and events(short, "put_back")[0]["reason"].startswith("budget spent")
+
+
+def test_one_tick_moves_the_cell_by_at_most_one_tick_period_and_a_reading(plain):
+    summary, trace = plain
+    tick_s = 0.05
+    clocks = [t.clock for t in trace.ticks]
+    steps = [b - a for a, b in zip(clocks, clocks[1:])]
+    assert max(steps) <= tick_s + READ_SETTLE_S + 2 * TIME_STEP + 1e-9
+    # and the runner keeps the rate: most ticks are exactly one period apart
+    assert sum(1 for s in steps if abs(s - tick_s) < 1e-6) > 0.8 * len(steps)
+    assert summary["ticks"] == len(trace.ticks)
+
+
+def test_control_refuses_a_folder_that_is_not_a_running_run(tmp_path, plain, capsys):
+    from executive.cli import main
+
+    assert main(["control", str(tmp_path), "stop"]) == 2
+    assert "not a run directory" in capsys.readouterr().err
+    assert main(["control", plain[0]["run_dir"], "pause"]) == 2  # it has ended
+    assert "has ended" in capsys.readouterr().err
+    assert not (tmp_path / "control").exists()

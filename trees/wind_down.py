@@ -1,0 +1,101 @@
+"""Ending a task safely: the budget spent, the attempts used, or an operator stop.
+
+    wind down (sequence, memory)
+    ├── time to stop?          (selector: budget spent?, attempts used?, stop requested?)
+    └── put down what is held  (back where it came from, then home)
+
+The task trees tick this branch before the attempt on every tick, so it preempts a
+running attempt: py_trees halts the attempt (its running action stops where it is,
+what is held stays held: trees/base.py), and the put-down carries the object back over
+the source, lowers it until it touches and lets go. It never preempts a critical
+stretch (`TaskContext.critical`: an object let go but not yet tracked); it waits for
+its end. The reason it ends for is `TaskContext.ending`.
+"""
+from __future__ import annotations
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+
+from trees.base import TaskBehaviour
+from trees.motion import above
+from trees.tools import GRIPPER_TOOL, carry_over, holding, lower_and_release, stop_holding
+
+
+class _StopCondition(TaskBehaviour):
+    """SUCCESS (and `task.ending` set) when the task must end, unless a critical stretch runs."""
+
+    def step(self) -> Status:
+        why = self.reason()
+        if not why:
+            return Status.FAILURE
+        if self.task.in_critical:
+            self.feedback_message = f"{why}: waiting for the tracker"
+            return Status.FAILURE
+        self.feedback_message = why
+        if self.task.ending is None:
+            self.task.ending = why
+        return Status.SUCCESS
+
+    def reason(self) -> str:
+        raise NotImplementedError
+
+
+class BudgetUsedUp(_StopCondition):
+    """The time budget (on the task clock) is used up."""
+
+    def reason(self) -> str:
+        elapsed = self.task.elapsed()
+        if elapsed >= self.task.budget_s:
+            return f"budget spent ({elapsed:.0f} s of {self.task.budget_s:.0f} s)"
+        return ""
+
+
+class AttemptsUsed(_StopCondition):
+    """`max_attempts` pick attempts have been made."""
+
+    def reason(self) -> str:
+        limit = self.task.max_attempts
+        if limit is not None and self.task.attempts >= limit:
+            return f"{self.task.attempts} attempts (run.max_attempts)"
+        return ""
+
+
+class StopRequested(_StopCondition):
+    """The operator asked for a graceful stop (Ctrl-C, SIGTERM, `pickfirst control stop`)."""
+
+    def reason(self) -> str:
+        return f"operator stop ({self.task.stop_requested})" if self.task.stop_requested else ""
+
+
+class PutDownHeld(TaskBehaviour):
+    """Whatever the tool holds goes back into the source it came from; the tool is left
+    empty (vacuum off, jaws open) and the arm home."""
+
+    def step(self):
+        cell, motion = self.task.cell, self.task.motion
+        source = cell.locations[self.source()]
+        put_back = holding(cell)
+        if put_back:
+            centre = np.asarray(source.center, dtype=float)
+            yield from carry_over(cell, centre, motion)
+            yield from lower_and_release(cell, centre, motion)
+            self.task.emit("put_back", location=source.name, reason=self.task.ending or "wind down")
+        elif cell.arm.tool == GRIPPER_TOOL or cell.suction.reading().on:
+            yield from stop_holding(cell)
+        yield cell.arm.start_move_to(above(cell.arm.pose().xyz, motion.safe_z))
+        yield cell.arm.start_home()
+        self.feedback_message = f"put back into {source.name}, arm home" if put_back else "nothing held, arm home"
+        return Status.SUCCESS
+
+
+def create_wind_down() -> py_trees.behaviour.Behaviour:
+    stop = py_trees.composites.Selector("time to stop?", memory=False, children=[
+        BudgetUsedUp("budget spent?"),
+        AttemptsUsed("attempts used?"),
+        StopRequested("stop requested?"),
+    ])
+    return py_trees.composites.Sequence("wind down", memory=True, children=[stop, PutDownHeld("put down what is held")])
+
+
+__all__ = ["BudgetUsedUp", "AttemptsUsed", "StopRequested", "PutDownHeld", "create_wind_down"]
