@@ -92,6 +92,12 @@ class Effector:
             p.resetBaseVelocity(self.held, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
         self.position, self.orientation = position, orientation
 
+    def hold_still(self) -> None:
+        """Put the held object back where the cup carries it (after a physics step in which
+        the tool stood still: gravity does not pull it off a rigid grip)."""
+        if self.held is not None:
+            self._place(self.position, self.orientation)
+
     def teleport(self, position, orientation) -> None:
         """Put the tool somewhere at once (a tool change, parking): no physics on the way."""
         self._place(np.asarray(position, dtype=float), np.asarray(orientation, dtype=float))

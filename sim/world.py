@@ -225,8 +225,13 @@ class SimWorld:
 
     # -- time -----------------------------------------------------------------------
     def step(self, n: int = 1) -> None:
+        """`n` physics steps with the tools where they are; what the cup holds stays on it
+        (it is carried rigidly, so it is put back on the cup after each step)."""
+        holding = self.effector.held is not None
         for _ in range(n):
             p.stepSimulation(physicsClientId=self.client)
+            if holding:
+                self.effector.hold_still()
         self.steps += n
 
     @property
