@@ -14,11 +14,13 @@ that yields the HAL actions it starts (`hal/actions.py`) and returns a status:
         pose = yield self.task.cell.arm.start_move_to(target)   # RUNNING until it is done
         return Status.SUCCESS
 
-Each tick polls the running action once, by one tick period (`TaskContext.tick_s`),
-and returns RUNNING while it runs; when it is done, the generator gets its value (or
-its HalError, raised at the `yield`) and runs on to its next action or its end. So a
-tick does at most one action slice plus the computation between two yields: that is
-the tick's bound. When a running behaviour is halted (a higher-priority branch took
+Each tick polls the running action and returns RUNNING while it runs; when it is done,
+the generator gets its value (or its HalError, raised at the `yield`) and runs on to
+its next action, polled at once while the tick has time left, or to its end. On the
+simulated clock a tick lets the actions go up to the tick's end (`TaskContext.tick_deadline`),
+so motions follow each other without idle time between them; on a wall clock each
+running action gets one slice per tick. A tick's bound: one tick period of device time,
+plus the computation between yields. When a running behaviour is halted (a higher-priority branch took
 over: the budget, an operator stop), `terminate()` stops its action where it is: the
 motion stops, and the vacuum and jaws keep what they hold (nothing is let go over a
 bin wall); putting it down is the wind-down branch's job (`trees/wind_down.py`).
@@ -102,35 +104,48 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
             return Status.FAILURE
 
     def _resume(self) -> Status:
-        """Poll the action the routine waits on; once it is done, run the routine to its
-        next action (RUNNING) or its end (its status)."""
+        """Poll the action the routine waits on; once it is done, run the routine on to its
+        next action, which is polled at once while the tick has time left (a motion
+        follows the contact that ended the one before, as a robot controller queues
+        them), else RUNNING until the next tick; or to its end (its status)."""
         assert self._routine is not None
-        reply, error = None, None
-        action = self._action
-        if action is not None:
-            action.poll(self.task.tick_s)
-            if action.running:
-                return Status.RUNNING
-            self._action = None
-            if action.state is ActionState.SUCCEEDED:
-                reply = action.result
-            else:
-                error = action.error or ActionStopped(action.device, action.operation, "stopped")
-        try:
-            item = self._routine.throw(error) if error is not None else self._routine.send(reply)
-        except StopIteration as done:
-            self._routine = None
-            if not isinstance(done.value, Status):
-                raise TypeError(f"{self.name}: step() returned {done.value!r}, not a Status") from None
-            return done.value
-        except BaseException:
-            self._routine = None
-            raise
-        if not isinstance(item, Action):
-            self._abandon()
-            raise TypeError(f"{self.name}: step() yielded {item!r}; a behaviour yields the actions it starts")
-        self._action = item
-        return Status.RUNNING
+        while True:
+            reply, error = None, None
+            action = self._action
+            if action is not None:
+                dt = self._time_left()
+                if dt <= 0.0:
+                    return Status.RUNNING  # this tick's time is used: the action goes on next tick
+                action.poll(dt)
+                if action.running:
+                    return Status.RUNNING
+                self._action = None
+                if action.state is ActionState.SUCCEEDED:
+                    reply = action.result
+                else:
+                    error = action.error or ActionStopped(action.device, action.operation, "stopped")
+            try:
+                item = self._routine.throw(error) if error is not None else self._routine.send(reply)
+            except StopIteration as done:
+                self._routine = None
+                if not isinstance(done.value, Status):
+                    raise TypeError(f"{self.name}: step() returned {done.value!r}, not a Status") from None
+                return done.value
+            except BaseException:
+                self._routine = None
+                raise
+            if not isinstance(item, Action):
+                self._abandon()
+                raise TypeError(f"{self.name}: step() yielded {item!r}; a behaviour yields the actions it starts")
+            self._action = item
+
+    def _time_left(self) -> float:
+        """How far the running action may go in this tick: to the tick's end on a simulated
+        clock; one period on a wall clock (real devices move on their own)."""
+        deadline = self.task.tick_deadline
+        if deadline is None:
+            return self.task.tick_s
+        return deadline - self.task.clock.now() - 1e-9
 
     def _abandon(self) -> None:
         """Stop the running action where it is and close the routine (its `finally`s run)."""
@@ -171,12 +186,45 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
     def weigh(self, scale) -> Generator:
         """Grams on `scale` once it settles (within `MotionSettings.scale_timeout_s`); when it
         never settles, the last reading, and the trace says so (a `scale_unsettled` event).
-        A routine: `grams = yield from self.weigh(scale)`."""
-        r = yield scale.start_stable_reading(self.task.motion.scale_timeout_s)
+        A scale that fails is reconnected and the task goes on without its reading: None,
+        as for a location without a scale (`degrade`). A routine: `grams = yield from self.weigh(scale)`."""
+        try:
+            r = yield scale.start_stable_reading(self.task.motion.scale_timeout_s)
+        except HalError as exc:
+            self.degrade(exc, scale)
+            return None
         if not r.stable:
             self.task.emit("scale_unsettled", node=self.name, scale=scale.name, grams=round(float(r.grams), 1),
                            waited_s=self.task.motion.scale_timeout_s)
         return float(r.grams)
+
+    def capture(self, cameras) -> Generator:
+        """A frame from each camera that answers; a camera that fails is reconnected and left
+        out of this capture (`degrade`). Raises the last error when none answers. A routine."""
+        frames, error = [], None
+        for camera in cameras:
+            try:
+                frames.append((yield camera.start_capture()))
+            except HalError as exc:
+                self.degrade(exc, camera)
+                error = exc
+        if not frames and error is not None:
+            raise error
+        return frames
+
+    def degrade(self, exc: HalError, device) -> None:
+        """A sensor failed (a camera, a scale): the fault is reported as any other, the device
+        is reconnected at once (one try: a sensor's reconnect is quick), and the behaviour
+        goes on without that reading. The trace has the `fault` (with `degraded`) and the
+        `recovery`; a device that stays down is left to the recovery subtree next time."""
+        self.task.emit("fault", node=self.name, device=exc.device, operation=exc.operation,
+                       error=type(exc).__name__, detail=exc.detail, degraded=True)
+        try:
+            device.recover()
+        except HalError as again:
+            self.task.emit("recovery", device=device.name, ok=False, tries=1, error=str(again))
+        else:
+            self.task.emit("recovery", device=device.name, ok=True, tries=1, after=type(exc).__name__)
 
     def read(self, key: str, default=None):
         """A blackboard value of this behaviour's namespace, or `default` if unset."""

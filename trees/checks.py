@@ -48,8 +48,9 @@ def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, 
     source = behaviour.source()
     scale, before = cell.scale_of(source), behaviour.read("source_grams_before")
     back, by_weight = None, False
-    if scale is not None and before is not None:
-        lost_kg = (before - (yield from behaviour.weigh(scale))) / 1000.0
+    now = (yield from behaviour.weigh(scale)) if scale is not None and before is not None else None
+    if now is not None:
+        lost_kg = (before - now) / 1000.0
         back = abs(lost_kg) * 1000.0 <= BACK_IN_SOURCE_G
         if not back and name is None and name_by_weight:
             name, by_weight = _by_weight(behaviour, lost_kg), True
@@ -87,7 +88,8 @@ def _landed_in(behaviour: TaskBehaviour, name: str):
         expected = task.state.expected_kg(loc) if loc != behaviour.source() else None
         if scale is None or expected is None:
             continue
-        if abs((yield from behaviour.weigh(scale)) / 1000.0 - expected - mass) <= BY_WEIGHT_KG:
+        grams = yield from behaviour.weigh(scale)
+        if grams is not None and abs(grams / 1000.0 - expected - mass) <= BY_WEIGHT_KG:
             return loc
     return None
 

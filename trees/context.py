@@ -122,6 +122,7 @@ class TaskContext:
     started_at: float = 0.0
     emit: Callable[..., None] = lambda kind, **data: None  # events for the trace
     tick_s: float = 0.05  # the tick period on `clock`: how far one tick lets a running action go
+    tick_deadline: float | None = None  # sim: the clock time this tick ends at (the runner sets it)
     max_attempts: int | None = None  # the attempt limit (None: no limit); `attempts` counts them
     attempts: int = 0
     stop_requested: str | None = None  # why the operator asked to stop (the runner sets it)

@@ -18,7 +18,7 @@ from perception.target_prior import target_histogram, target_likelihood
 from perception.types import Bounds, CameraView, GraspProposal
 from trees.base import TaskBehaviour
 from trees.motion import above
-from trees.tools import can_grasp, capture_all
+from trees.tools import can_grasp
 
 FLOOR_MARGIN = 0.006  # metres above the bin floor that count as an object
 WALL_MARGIN = 0.01  # metres inside the walls
@@ -86,7 +86,7 @@ class CaptureSource(TaskBehaviour):
         source = self.source()
         yield cell.arm.start_move_to(above(cell.arm.pose().xyz, self.task.motion.safe_z))
         yield cell.arm.start_home()
-        frames = yield from capture_all(cell.cameras_of(source))
+        frames = yield from self.capture(cell.cameras_of(source))
         self.bb.frames = frames
         scale = cell.scale_of(source)
         self.bb.source_grams_before = (yield from self.weigh(scale)) if scale is not None else None

@@ -139,7 +139,10 @@ class PickWithPrimitives(TaskBehaviour):
         if scale is None or before is None:
             return False
         masses = self.candidate_masses().values()
-        lost_kg = (before - (yield from self.weigh(scale))) / 1000.0
+        now = yield from self.weigh(scale)
+        if now is None:
+            return False
+        lost_kg = (before - now) / 1000.0
         return bool(masses) and lost_kg > max(masses) + self.HEAVIER_THAN_ANY_KG
 
     def _refused(self, primitive, proposal, place: Place) -> str:

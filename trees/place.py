@@ -38,7 +38,8 @@ class PlaceInStorage(TaskBehaviour):
             change = []
             down = yield from lower_and_release(cell, spot, motion,
                                                 released=lambda: change.append(self._moved(name, bin_name)))
-            gained = None if before is None else ((yield from self.weigh(scale)) - before) / 1000.0
+            after = None if before is None else (yield from self.weigh(scale))
+            gained = None if after is None else (after - before) / 1000.0
         expected = self.task.masses.get(name) if name else None
         confirmed = gained is None or expected is None or gained >= CONFIRM_FRACTION * expected
         self.bb.placed = {"bin": bin_name, "name": name, "gained_kg": gained, "confirmed": confirmed}

@@ -9,7 +9,7 @@ from trees.base import TaskBehaviour
 from hal.types import Pose
 from trees.motion import above, turned_about_z
 from trees.perceive import frame_to_view
-from trees.tools import capture_all, carry
+from trees.tools import carry
 
 
 class PresentToCameras(TaskBehaviour):
@@ -24,7 +24,7 @@ class PresentToCameras(TaskBehaviour):
         yield from carry(cell, above(arm.pose().xyz, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
         yield from carry(cell, above(point, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
         pose = yield from carry(cell, point, jaws_speed=motion.carry_speed_jaws)
-        self.bb.recognition_frames = yield from capture_all([cell.camera(n) for n in cell.recognition.cameras])
+        self.bb.recognition_frames = yield from self.capture([cell.camera(n) for n in cell.recognition.cameras])
         self.bb.tcp_at_capture = pose.xyz
         self.feedback_message = f"{len(cell.recognition.cameras)} recognition frames"
         return Status.SUCCESS
@@ -55,7 +55,8 @@ class Recognize(TaskBehaviour):
         scale = cell.scale_of(self.source())
         before = self.bb.source_grams_before
         if scale is not None and before is not None:
-            measured = (before - (yield from self.weigh(scale))) / 1000.0
+            now = yield from self.weigh(scale)
+            measured = None if now is None else (before - now) / 1000.0
         if not seen and measured is None:
             self.feedback_message = "object not visible and no scale"
             return Status.FAILURE
@@ -110,5 +111,5 @@ class Recognize(TaskBehaviour):
         point = np.asarray(cell.recognition.present_point, dtype=float)
         pose = yield cell.arm.start_move_to(Pose.from_arrays(point, turned_about_z(above(point, point[2]).orientation,
                                                                                    turn * np.pi / 2)))
-        frames = yield from capture_all([cell.camera(n) for n in cell.recognition.cameras])
+        frames = yield from self.capture([cell.camera(n) for n in cell.recognition.cameras])
         return self._look(frames, pose.xyz, distances)

@@ -50,14 +50,6 @@ def carry(cell: Cell, target_xyz, speed: float | None = None, jaws_speed: float 
     return (yield arm.start_move_to(above(target_xyz, float(target_xyz[2])), speed))
 
 
-def capture_all(cameras) -> Routine:
-    """Capture each camera in turn; returns the frames."""
-    frames = []
-    for camera in cameras:
-        frames.append((yield camera.start_capture()))
-    return frames
-
-
 def holding(cell: Cell) -> bool:
     """Does the active tool still hold something (seal flag, or fingers stopped on an object)?"""
     if gripping(cell):
