@@ -8,7 +8,7 @@ and one leaf in seven returns FAILURE under a selector so statuses vary) are tic
 alternating rounds, one bare, one with `executive.trace.TraceRecorder` writing to a
 temporary file (visitor, post-tick handler, a JSON line flushed per tick; artifacts
 off). The report gives the median and 90th percentile per-tick time of each and the
-ratio of the medians; the target is <= 1.5. `--writes K` makes K leaves write a
+ratio of the medians; the target is <= 1.2 (format /2 writes only what changed). `--writes K` makes K leaves write a
 blackboard key every tick (recorded as blackboard writes with value summaries).
 """
 from __future__ import annotations
@@ -30,7 +30,7 @@ from py_trees.common import Access, Status
 from executive.trace import TraceRecorder
 
 NODES = 200
-TARGET = 1.5
+TARGET = 1.2
 
 
 class Leaf(py_trees.behaviour.Behaviour):

@@ -188,7 +188,8 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
                                  "model": deployment.perception.recognition_model or None}}
         if pick is not None:
             header["task"].update(task_files=str(pick.files), order=pick.targets)
-        recorder = TraceRecorder(run_dir / "trace.jsonl", tree, header, clock, artifacts=True)
+        recorder = TraceRecorder(run_dir / "trace.jsonl", tree, header, clock, artifacts=True,
+                                 attempt=lambda: task.cycles)
         task.cell = recorder.trace_devices(task.cell)  # every HAL call of the tree becomes a trace event
 
         def emit(kind: str, **data: Any) -> None:
@@ -292,6 +293,7 @@ def _tick_until_done(tree: py_trees.trees.BehaviourTree, stats: RunStats, say: C
                      clock: Clock, task: TaskContext, pace: Callable[[float], None], control: RunControl,
                      emit: Callable[..., None]) -> str:
     idle = 0
+    simulated = isinstance(clock, SourceClock)
     mark: tuple[int, int, int] | None = None  # (cycles, attempts, faults) when the current cycle began
     shown: dict[str, Any] = {}
     next_tick = clock.now()
@@ -302,6 +304,9 @@ def _tick_until_done(tree: py_trees.trees.BehaviourTree, stats: RunStats, say: C
             time.sleep(0.05)  # wall time: an operator's pause; the simulator does not move
             next_tick = clock.now()
             continue
+        next_tick += task.tick_s
+        if simulated:
+            task.tick_deadline = next_tick  # actions of this tick may run up to here
         tree.tick()
         root = tree.root
         if root.status is Status.SUCCESS:
@@ -318,7 +323,6 @@ def _tick_until_done(tree: py_trees.trees.BehaviourTree, stats: RunStats, say: C
             mark = (task.cycles, attempts, stats.faults)
             if idle >= STALL_CYCLES:
                 return f"stopped: nothing to try in {idle} attempt cycles in a row"
-        next_tick += task.tick_s
         pace(next_tick)
         now = clock.now()
         if now > next_tick + task.tick_s:  # the tick overran its period: start the next at once

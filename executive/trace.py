@@ -1,12 +1,17 @@
-"""The run trace: `runs/<id>/trace.jsonl`, format `pickfirst.trace/1` (docs/trace-format.md).
+"""The run trace: `runs/<id>/trace.jsonl`, format `pickfirst.trace/2` (docs/trace-format.md).
 
 One JSON object per line, written and flushed a line at a time so a trace is readable
 up to its last whole line if the run dies: first a header (the tree's structure with
-stable node ids, the deployment, versions), then per tick a `tick` record (each
-visited node's status, feedback and timing, nodes started and stopped, blackboard keys
-written, artifacts), with `event` records (HAL calls, planner decisions, attempts,
-recognitions, placements, device faults) written as they happen, and an `end` record
-when the run closes the trace.
+stable node ids, the deployment, versions), then per tick a `tick` record, with `event`
+records (HAL calls, planner decisions, attempts, recognitions, placements, device
+faults) written as they happen, and an `end` record when the run closes the trace.
+
+A reactive tree ticks many times per attempt, and most ticks change nothing but the
+running action's progress, so a tick record holds only what changed, as
+BehaviorTree.CPP's transition log does: the attempt number, the visited node ids when
+they differ from the previous tick's, and a `changes` entry for each visited node whose
+status or feedback differs from what it last had (with when it returned), RUNNING
+included; nodes started and stopped, blackboard keys written, artifacts.
 
 The recorder is a py_trees visitor (which nodes were ticked, in order, and when) plus a
 post-tick handler that writes the tick. It is built to cost little per tick: the line
@@ -164,7 +169,8 @@ class TraceRecorder:
     """
 
     def __init__(self, path: Path, tree: py_trees.trees.BehaviourTree, header: dict[str, Any],
-                 clock=None, *, artifacts: Path | bool | None = None, blackboard: bool = True) -> None:
+                 clock=None, *, artifacts: Path | bool | None = None, blackboard: bool = True,
+                 attempt=None) -> None:
         self.path = Path(path)
         self.tree = tree
         self.clock = clock
@@ -178,6 +184,9 @@ class TraceRecorder:
         self._tick_started_mono = 0.0
         self._running: dict[int, py_trees.behaviour.Behaviour] = {}
         self._fragments: dict[tuple[int, Status, str], str] = {}
+        self._last: dict[int, tuple[Status, str]] = {}  # each node's status and feedback when last recorded
+        self._last_visited: list[int] = []
+        self._attempt = attempt  # () -> the attempt number the tick belongs to, or None
         self._tick_events: list[tuple[str, dict[str, Any]]] = []
         self.ticks = 0
         self._own_stream = False
@@ -222,7 +231,7 @@ class TraceRecorder:
         key = (node_id, status, feedback)
         frag = self._fragments.get(key)
         if frag is None:
-            frag = '{"id":%d,"status":"%s","feedback":%s,"end_us":' % (node_id, status.name, json.dumps(feedback))
+            frag = '[%d,"%s",%s,' % (node_id, status.name, json.dumps(feedback))
             if len(self._fragments) > 50_000:  # feedback that changes every tick: don't grow for ever
                 self._fragments.clear()
             self._fragments[key] = frag
@@ -232,16 +241,24 @@ class TraceRecorder:
         end = time.perf_counter()
         self.ticks += 1
         start = self._tick_started
-        ids, fragment, fragments = self._ids, self._fragment, self._fragments
+        ids, fragment, fragments, last = self._ids, self._fragment, self._fragments, self._last
         parts = []
+        visited: list[int] = []
+        ends: list[int] = []
         running: dict[int, py_trees.behaviour.Behaviour] = {}
         for node, at in self._visitor.visited:
             i = ids.get(node.id)
             if i is None:  # added to the tree after the header was written: not in this trace
                 continue
-            status = node.status
-            frag = fragments.get((i, status, node.feedback_message)) or fragment(i, status, node.feedback_message)
-            parts.append(f"{frag}{int((at - start) * 1e6)}}}")
+            visited.append(i)
+            end_us = int((at - start) * 1e6)
+            ends.append(end_us)
+            status, feedback = node.status, node.feedback_message
+            before = last.get(i)
+            if before is None or before[0] is not status or before[1] != feedback:
+                last[i] = (status, feedback)
+                frag = fragments.get((i, status, feedback)) or fragment(i, status, feedback)
+                parts.append(f"{frag}{end_us}]")
             if status is _RUNNING:
                 running[i] = node
         self._visitor.visited.clear()
@@ -255,10 +272,17 @@ class TraceRecorder:
                     stopped.append([i, node.status.name])
         self._running = running
         clock = None if self.clock is None else self.clock.now()
-        line = ('{"kind":"tick","tick":%d,"t_start":%r,"t":%r,"clock":%s,"duration_s":%r,"status":"%s","nodes":[%s]'
-                % (self.ticks, self._tick_started_mono, self._tick_started_mono + (end - start),
-                   "null" if clock is None else repr(float(clock)), round(end - start, 6),
-                   tree.root.status.name, ",".join(parts)))
+        attempt = None if self._attempt is None else self._attempt()
+        line = ('{"kind":"tick","tick":%d,"attempt":%s,"t_start":%r,"t":%r,"clock":%s,"duration_s":%r,"status":"%s"'
+                % (self.ticks, "null" if attempt is None else int(attempt), self._tick_started_mono,
+                   self._tick_started_mono + (end - start), "null" if clock is None else repr(float(clock)),
+                   round(end - start, 6), tree.root.status.name))
+        if visited != self._last_visited:
+            line += ',"visited":[' + ",".join(map(str, visited)) + "]"
+            self._last_visited = visited
+        if parts:
+            line += ',"changes":[' + ",".join(parts) + "]"
+        line += ',"end_us":[' + ",".join(map(str, ends)) + "]"
         if started:
             line += ',"started":' + json.dumps(started)
         if stopped:

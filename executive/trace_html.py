@@ -59,6 +59,7 @@ def viewer_data(trace: Trace, html_dir: Path | None = None, embed: bool = True) 
     for tick in trace.ticks:
         ticks.append({
             "n": tick.tick,
+            "a": tick.attempt,
             "t0": round(relative_time(trace, tick.start), 6),
             "t1": round(relative_time(trace, tick.start) + tick.duration_s, 6),
             "d": tick.duration_s,
@@ -270,7 +271,8 @@ function describe(e) {
 function failed(i, ids) {
   const t = TICKS[i];
   if (ids) return ids.some((id) => { const v = VISITS[i].get(id); return v && v[1] === "FAILURE"; });
-  return t.st === "FAILURE" || t.ev.some((e) => e.type === "fault" || (e.type === "hal" && e.error));
+  return t.st === "FAILURE" || t.ev.some((e) => e.type === "fault" || (e.type === "hal" && e.error)
+    || (e.type === "attempt" && e.success === false));
 }
 function matching() {
   const p = state.filter.trim().toLowerCase();
@@ -388,7 +390,8 @@ function ensureVisible() {
 // -- panels -----------------------------------------------------------------------------
 function renderTree() {
   const i = state.index, t = TICKS[i], visits = VISITS[i], vis = visibleSet(), matches = new Set(matching() || []);
-  $("tree-title").replaceChildren(`Tick ${t.n} of ${TICKS[TICKS.length - 1].n} `, el("span", { class: "badge " + t.st, text: t.st }),
+  $("tree-title").replaceChildren(`Tick ${t.n} of ${TICKS[TICKS.length - 1].n} ` + (t.a != null ? `· attempt ${t.a} ` : ""),
+    el("span", { class: "badge " + t.st, text: t.st }),
     el("small", { text: `  ${ms(t.d)} at +${t.t0.toFixed(3)} s` + (t.clock != null ? `, clock ${(+t.clock).toFixed(2)} s` : "") }));
   const box = $("tree"); box.replaceChildren();
   const walk = (id, prefix, branch) => {

@@ -1,4 +1,4 @@
-"""Reading a `pickfirst.trace/1` file back: records, a tick-by-tick model, navigation.
+"""Reading a `pickfirst.trace/2` (or `/1`) file back: records, a tick-by-tick model, navigation.
 
 Only the standard library: `pickfirst trace ...` loads a trace without numpy, py_trees
 or the simulator. `read_trace` gives the raw records (every whole line; a torn last
@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
-FORMAT = "pickfirst.trace/1"
+FORMAT = "pickfirst.trace/2"
+FORMATS = ("pickfirst.trace/1", FORMAT)  # what load_trace reads: /1 records every visit in full
 STATUSES = ("SUCCESS", "FAILURE", "RUNNING", "INVALID")
 TRACE_FILE = "trace.jsonl"
 
@@ -86,6 +87,7 @@ class Tick:
     duration_s: float
     status: str
     visits: dict[int, Visit]  # in visiting order (post-order: children before parents)
+    attempt: int | None = None  # the attempt cycle the tick belongs to (format /2)
     started: list[int] = field(default_factory=list)
     stopped: list[tuple[int, str]] = field(default_factory=list)
     blackboard: list[dict[str, Any]] = field(default_factory=list)
@@ -97,10 +99,12 @@ class Tick:
         return self.t_start if self.t_start is not None else self.t - self.duration_s
 
     def failed(self, nodes: Iterable[int] | None = None) -> bool:
-        """The root failed (or, given node ids, one of them failed), or a fault happened."""
+        """The root failed (or, given node ids, one of them failed), a fault happened, or
+        a pick attempt failed (a failed alternative before a successful one included)."""
         if nodes is None:
             return self.status == "FAILURE" or any(
-                e.get("type") == "fault" or (e.get("type") == "hal" and e.get("error")) for e in self.events)
+                e.get("type") == "fault" or (e.get("type") == "hal" and e.get("error"))
+                or (e.get("type") == "attempt" and e.get("success") is False) for e in self.events)
         return any(self.visits[i].status == "FAILURE" for i in nodes if i in self.visits)
 
 
@@ -183,8 +187,9 @@ def load_trace(path: Path | str) -> Trace:
         raise TraceError(f"{path}: not a pickfirst trace (no header on the first line)")
     header = records[0]
     fmt = header.get("format")
-    if fmt != FORMAT:
-        raise TraceError(f"{path}: format {fmt!r}, this version reads {FORMAT!r}")
+    if fmt not in FORMATS:
+        raise TraceError(f"{path}: format {fmt!r}, this version reads {' and '.join(map(repr, FORMATS))}")
+    changes = _Changes() if fmt == FORMAT else None
     nodes = _nodes(header.get("tree", []))
     order, size = _preorder(nodes)
     ticks: list[Tick] = []
@@ -194,6 +199,8 @@ def load_trace(path: Path | str) -> Trace:
     for record in records[1:]:
         kind = record.get("kind")
         if kind == "tick":
+            if changes is not None:
+                record = changes.as_visits(record)
             ticks.append(_tick(record, len(ticks), order, size))
         elif kind == "event":
             events.append(record)
@@ -241,6 +248,31 @@ def _preorder(nodes: list[Node]) -> tuple[dict[int, int], dict[int, int]]:
     return order, size
 
 
+class _Changes:
+    """Format /2 keeps only what changed; this replays it into /1's full visits."""
+
+    def __init__(self) -> None:
+        self.visited: list[int] = []
+        self.last: dict[int, tuple[str, str]] = {}
+
+    def as_visits(self, record: dict[str, Any]) -> dict[str, Any]:
+        if "visited" in record:
+            self.visited = [int(i) for i in record["visited"]]
+        when: dict[int, int] = {}
+        for change in record.get("changes", []):
+            i, status, feedback, end_us = int(change[0]), str(change[1]), str(change[2] or ""), change[3]
+            self.last[i] = (status, feedback)
+            when[i] = end_us
+        ends = record.get("end_us")
+        if not isinstance(ends, list) or len(ends) != len(self.visited):
+            ends = [when.get(i) for i in self.visited]
+        nodes = []
+        for i, end_us in zip(self.visited, ends):
+            status, feedback = self.last.get(i, ("INVALID", ""))
+            nodes.append({"id": i, "status": status, "feedback": feedback, "end_us": end_us})
+        return {**record, "nodes": nodes}
+
+
 def _tick(record: dict[str, Any], index: int, order: dict[int, int], size: dict[int, int]) -> Tick:
     visits: dict[int, Visit] = {}
     raw = record.get("nodes", [])
@@ -262,7 +294,7 @@ def _tick(record: dict[str, Any], index: int, order: dict[int, int], size: dict[
     return Tick(
         index=index, tick=int(record["tick"]), t_start=record.get("t_start"), t=float(record.get("t", 0.0)),
         clock=record.get("clock"), duration_s=float(record.get("duration_s", 0.0)),
-        status=str(record.get("status", "INVALID")), visits=visits,
+        status=str(record.get("status", "INVALID")), visits=visits, attempt=record.get("attempt"),
         started=[int(i) for i in record.get("started", [])],
         stopped=[(int(i), str(s)) for i, s in record.get("stopped", [])],
         blackboard=list(record.get("blackboard", [])), artifacts=list(record.get("artifacts", [])),

@@ -1,4 +1,4 @@
-"""The record shapes of `pickfirst.trace/1` as data, and a checker (docs/trace-format.md).
+"""The record shapes of `pickfirst.trace/2` (and /1) as data, and a checker (docs/trace-format.md).
 
 `validate_record(record)` lists what is wrong with one record (empty when it is
 well-formed); `validate_trace(records)` also checks the order: a header first, tick
@@ -28,11 +28,11 @@ TREE_NODE = {
                  "children": (list,)},
     "optional": {"memory": (bool, None)},
 }
-TICK = {
-    "required": {"kind": (str,), "tick": (int,), "t": NUMBER, "duration_s": NUMBER, "status": (str,),
-                 "nodes": (list,)},
+TICK = {  # format /2: what changed; /1 has `nodes` (every visit in full) instead of visited/changes
+    "required": {"kind": (str,), "tick": (int,), "t": NUMBER, "duration_s": NUMBER, "status": (str,)},
     "optional": {"t_start": NUMBER, "clock": (int, float, None), "started": (list,), "stopped": (list,),
-                 "blackboard": (list,), "artifacts": (list,)},
+                 "blackboard": (list,), "artifacts": (list,), "attempt": (int, None), "visited": (list,),
+                 "changes": (list,), "end_us": (list,), "nodes": (list,)},
 }
 VISIT = {
     "required": {"id": (int,), "status": (str,), "feedback": (str,)},
@@ -110,10 +110,17 @@ def validate_record(record: Any) -> list[str]:
     elif kind == "tick":
         if record["status"] not in STATUSES:
             errors.append(f"tick {record['tick']}: status {record['status']!r}")
-        for k, visit in enumerate(record["nodes"]):
+        for k, visit in enumerate(record.get("nodes", [])):
             errors += _check(visit, VISIT, f"tick {record['tick']}.nodes[{k}]")
             if isinstance(visit, dict) and visit.get("status") not in STATUSES:
                 errors.append(f"tick {record['tick']}.nodes[{k}]: status {visit.get('status')!r}")
+        if not all(isinstance(i, int) and not isinstance(i, bool) for i in record.get("visited", [])):
+            errors.append(f"tick {record['tick']}.visited: expected node ids")
+        for k, change in enumerate(record.get("changes", [])):
+            if not (isinstance(change, list) and len(change) == 4 and isinstance(change[0], int)
+                    and change[1] in STATUSES and isinstance(change[2], str) and isinstance(change[3], int)):
+                errors.append(f"tick {record['tick']}.changes[{k}]: expected [id, status, feedback, end_us], "
+                              f"got {change!r}")
         for k, entry in enumerate(record.get("blackboard", [])):
             errors += _check(entry, BLACKBOARD_ENTRY, f"tick {record['tick']}.blackboard[{k}]")
             if isinstance(entry, dict) and entry.get("op") not in BLACKBOARD_OPS:
@@ -159,9 +166,11 @@ def validate_trace(records: Iterable[dict[str, Any]]) -> list[str]:
             if record.get("tick") != last_tick + 1:
                 errors.append(f"record {k}: tick {record.get('tick')} after tick {last_tick}")
             last_tick = record.get("tick", last_tick)
-            for visit in record.get("nodes", []):
-                if isinstance(visit, dict) and visit.get("id") not in ids:
-                    errors.append(f"tick {last_tick}: node id {visit.get('id')} is not in the tree")
+            seen = [v.get("id") for v in record.get("nodes", []) if isinstance(v, dict)]
+            seen += list(record.get("visited", [])) + [c[0] for c in record.get("changes", []) if isinstance(c, list) and c]
+            for i in seen:
+                if i not in ids:
+                    errors.append(f"tick {last_tick}: node id {i} is not in the tree")
         elif kind == "event":
             if not 1 <= record.get("tick", 0) <= last_tick + 1:
                 errors.append(f"record {k}: event of tick {record.get('tick')} after tick {last_tick}")

@@ -238,7 +238,8 @@ def tree_lines(trace: Trace, tick: Tick, *, color: bool = False, pattern: str = 
 def tick_heading(trace: Trace, tick: Tick, color: bool = False) -> str:
     paint = _Paint(color)
     clock = "" if tick.clock is None else f"  clock {tick.clock:.2f} s"
-    return (paint(f"tick {tick.tick} of {trace.ticks[-1].tick}", "bold") + "  "
+    attempt = "" if tick.attempt is None else paint(f"  attempt {tick.attempt}", "cyan")
+    return (paint(f"tick {tick.tick} of {trace.ticks[-1].tick}", "bold") + attempt + "  "
             + paint(f"{SYMBOL[tick.status]} {tick.status}", tick.status)
             + f"  {_ms(tick.duration_s)}  at +{relative_time(trace, tick.start):.3f} s{clock}")
 

@@ -37,6 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     show.add_argument("--filter", default="", metavar="NAME", help="show only nodes whose name contains NAME "
                                                                    "(and their ancestors)")
     show.add_argument("--hal", action="store_true", help="list every HAL call of a tick")
+    show.add_argument("--attempt", type=int, metavar="N", help="only the ticks of attempt cycle N")
     show.add_argument("--plain", action="store_true", help="plain text even on a terminal")
     show.add_argument("--color", choices=("auto", "always", "never"), default="auto", help="colour (default: auto)")
     show.set_defaults(func=cmd_show)
@@ -108,7 +109,7 @@ def cmd_show(args: argparse.Namespace) -> int:
         return 1
     tty = sys.stdout.isatty() and sys.stdin.isatty()
     color = args.color == "always" or (args.color == "auto" and sys.stdout.isatty())
-    if tty and not args.plain and not args.failures:
+    if tty and not args.plain and not args.failures and args.attempt is None:
         state = trace_show.ShowState(index=start, pattern=args.filter, show_hal=args.hal)
         trace_show.interactive(trace, state, color=color)
         return 0
@@ -116,7 +117,11 @@ def cmd_show(args: argparse.Namespace) -> int:
         indices = [start]
     else:
         nodes = matching_nodes(trace, args.filter) if args.filter else None
-        indices = [t.index for t in trace.ticks if not args.failures or t.failed(nodes)]
+        indices = [t.index for t in trace.ticks if (not args.failures or t.failed(nodes))
+                   and (args.attempt is None or t.attempt == args.attempt)]
+        if args.attempt is not None and not indices:
+            print(f"pickfirst: no ticks of attempt {args.attempt}", file=sys.stderr)
+            return 1
     try:
         trace_show.plain(trace, indices, sys.stdout, color=color, pattern=args.filter, show_hal=args.hal)
     except BrokenPipeError:  # `| head`

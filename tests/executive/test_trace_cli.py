@@ -252,3 +252,13 @@ def test_interactive_replay_on_a_terminal(small_run):
             proc.kill()
             proc.wait()
         os.close(master)
+
+
+def test_show_groups_ticks_by_attempt(small_run):
+    trace = load_trace(small_run)
+    attempts = sorted({t.attempt for t in trace.ticks if t.attempt})
+    assert attempts[:2] == [1, 2]  # many ticks per attempt, numbered by the tree's cycles
+    out = cli("trace", "show", small_run, "--attempt", 2).stdout
+    shown = [int(m) for m in re.findall(r"^tick (\d+) of \d+  attempt 2", out, re.M)]
+    assert shown == [t.tick for t in trace.ticks if t.attempt == 2] and len(shown) > 1
+    assert cli("trace", "show", small_run, "--attempt", 999).returncode == 1

@@ -1,5 +1,6 @@
-"""The trace format pickfirst.trace/1: what the recorder writes is what the docs and the
-schema say, reads back to the same tree states, and survives a crash mid-write."""
+"""The trace format pickfirst.trace/2: what the recorder writes is what the docs and the
+schema say, reads back to the same tree states, and survives a crash mid-write; /1 traces
+still open."""
 import json
 import re
 from pathlib import Path
@@ -72,7 +73,7 @@ def test_records_match_the_schema_and_read_back_to_the_live_tree(tmp_path):
     records = read_trace(path)
     assert validate_trace(records) == []
     header, ticks = records[0], [r for r in records if r["kind"] == "tick"]
-    assert header["format"] == FORMAT == "pickfirst.trace/1"
+    assert header["format"] == FORMAT == "pickfirst.trace/2"
     assert [n["name"] for n in header["tree"]] == ["root", "done?", "work", "fetch", "long action"]
     assert header["tree"][2] == {"id": 2, "name": "work", "class": "Sequence", "kind": "sequence", "memory": True,
                                  "parent": 0, "children": [3, 4]}
@@ -92,6 +93,23 @@ def test_records_match_the_schema_and_read_back_to_the_live_tree(tmp_path):
     assert trace.ticks[3].status == "FAILURE" and next_failure(trace, 0) == 3
     # a memory sequence resuming a RUNNING child does not tick the children before it again
     assert 3 not in trace.ticks[3].visits and 4 in trace.ticks[3].visits
+
+
+def test_a_tick_records_only_what_changed(tmp_path):
+    path, live, _ = record(tmp_path)
+    records = read_trace(path)
+    names = [n["name"] for n in records[0]["tree"]]
+    ticks = [r for r in records if r["kind"] == "tick"]
+    assert all("nodes" not in t for t in ticks) and "visited" in ticks[0]
+    last: dict[int, tuple] = {}
+    visited: list[int] = []
+    for rec, seen in zip(ticks, live):
+        visited = rec.get("visited", visited)  # absent: the same nodes as the tick before
+        expected = {i for i in visited if last.get(i) != tuple(seen[names[i]])}
+        assert {c[0] for c in rec.get("changes", [])} == expected, rec["tick"]
+        assert all(isinstance(c[3], int) for c in rec.get("changes", []))  # when the changed node returned
+        for i in visited:
+            last[i] = tuple(seen[names[i]])
 
 
 def test_visits_carry_timing_that_nests(tmp_path):
@@ -187,9 +205,9 @@ def test_lines_are_on_disk_after_each_tick_without_close(tmp_path):
 
 
 def test_old_traces_without_timing_still_load(tmp_path):
-    """The first recorder's traces: no t_start, no end_us, no end record."""
+    """The first recorder's traces (format /1): no t_start, no end_us, no end record."""
     lines = [
-        {"kind": "header", "format": FORMAT, "started_utc": "2026-01-01T00:00:00+00:00", "started_monotonic": 10.0,
+        {"kind": "header", "format": "pickfirst.trace/1", "started_utc": "2026-01-01T00:00:00+00:00", "started_monotonic": 10.0,
          "versions": {}, "tree": [{"id": 0, "name": "r", "class": "Selector", "kind": "selector", "memory": False,
                                    "parent": None, "children": [1]},
                                   {"id": 1, "name": "a", "class": "A", "kind": "behaviour", "memory": None,
@@ -221,3 +239,28 @@ def test_the_docs_describe_every_field_of_the_schema():
     missing = sorted(fields - documented)
     assert not missing, f"docs/trace-format.md does not mention: {missing}"
     assert "python -m bench.trace_overhead" in doc
+
+
+def test_a_failed_alternative_before_a_successful_one_is_a_failure_to_jump_to(tmp_path):
+    tree = [{"id": 0, "name": "r", "class": "Selector", "kind": "selector", "memory": False, "parent": None,
+             "children": [1]},
+            {"id": 1, "name": "pick", "class": "Pick", "kind": "behaviour", "memory": None, "parent": 0, "children": []}]
+    lines = [
+        {"kind": "header", "format": FORMAT, "started_utc": "2026-01-01T00:00:00+00:00", "started_monotonic": 10.0,
+         "versions": {}, "tree": tree},
+        {"kind": "tick", "tick": 1, "attempt": 1, "t": 10.1, "clock": 0.05, "duration_s": 0.01, "status": "RUNNING",
+         "visited": [1, 0], "changes": [[1, "RUNNING", "", 5], [0, "RUNNING", "", 9]], "end_us": [5, 9]},
+        {"kind": "event", "tick": 2, "type": "attempt", "t": 10.15, "primitive": "grasp-down", "success": False,
+         "reason": "closed on nothing"},
+        {"kind": "event", "tick": 2, "type": "attempt", "t": 10.18, "primitive": "suction-down", "success": True,
+         "reason": "sealed"},
+        {"kind": "tick", "tick": 2, "attempt": 1, "t": 10.2, "clock": 0.1, "duration_s": 0.01, "status": "RUNNING",
+         "end_us": [4, 8]},
+    ]
+    path = tmp_path / "trace.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in lines))
+    assert validate_trace(read_trace(path)) == []
+    trace = load_trace(path)
+    assert trace.ticks[1].visits[1].status == "RUNNING" and trace.ticks[1].visits[1].end_us == 4  # replayed
+    assert trace.ticks[1].attempt == 1 and trace.ticks[1].status == "RUNNING"
+    assert not trace.ticks[0].failed() and trace.ticks[1].failed() and next_failure(trace, 0) == 1
