@@ -63,7 +63,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pickfirst: {exc}", file=sys.stderr)
         return EXIT_CONFIG
     except HalError as exc:  # a device failed to start or failed outside any behaviour
-        print(f"pickfirst: device error: {exc} (the run directory holds what was done)", file=sys.stderr)
+        where = getattr(exc, "run_dir", None)
+        print(f"pickfirst: device error: {exc}" + (f" (what was done is in {where})" if where else ""),
+              file=sys.stderr)
         return EXIT_DEVICE
     except KeyboardInterrupt:
         print("pickfirst: interrupted; the run directory holds what was done", file=sys.stderr)

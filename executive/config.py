@@ -204,6 +204,9 @@ class _Reader:
                 raise self.fail(f"{prefix}.{key}", f"unknown option; this backend takes: {allowed}")
         for key, opt in spec.items():
             value = self.get(table, key, prefix, opt.kind, opt.default)
+            if opt.minimum is not None and isinstance(value, (int, float)) and not isinstance(value, bool) \
+                    and value < opt.minimum:
+                raise self.fail(f"{prefix}.{key}", f"expected at least {opt.minimum:g}, got {value!r}")
             if value is not None:
                 out[key] = value
         return out

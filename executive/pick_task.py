@@ -47,7 +47,10 @@ def prepare_pick(cell: Cell, task_file: Path | None, run_dir: Path, seed: int, o
                                                               "(item_location_file.json + order_file.json)")
         contents = {name: truth.contents(name) for name in cell.storage()}
         files = run_dir / "task"
-        task = generate_pick_task(contents, boxes, order_items, seed, files)
+        try:
+            task = generate_pick_task(contents, boxes, order_items, seed, files)
+        except ValueError as exc:  # more (or fewer) items than the bins and boxes allow
+            raise TaskFileError(Path("--order-items"), "order_items", str(exc)) from exc
     else:
         task = load_pick_task(task_file)
         files = Path(task_file)

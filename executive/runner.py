@@ -135,9 +135,10 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
     injected = [inject(cell.devices[spec.device], spec) for spec in deployment.faults]
     try:
         run_dir.mkdir(parents=True, exist_ok=False)
-    except OSError:
+    except OSError as exc:
         cell.close()
-        raise
+        raise ConfigError(Path(options.runs_dir), "--runs-dir",
+                          f"cannot create the run directory {run_dir}: {exc.strerror or exc}") from exc
     summary: dict[str, Any] = {"run_id": run_id, "deployment": str(deployment.path), "task": options.task,
                                "status": "error"}
     recorder = None
@@ -212,26 +213,52 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
         summary["interrupted"] = ("stopped at once (a second Ctrl-C): the running action was not finished; "
                                   "an object in the tool stays there and the tracker does not know where it is")
         raise
+    except ConfigError:
+        if tree is None or tree.count == 0:  # bad input found before anything moved: leave no run directory
+            _discard(run_dir, cell, recorder, control)
+        raise
+    except BaseException as exc:
+        exc.run_dir = str(run_dir)  # type: ignore[attr-defined]  (the CLI says where the run's records are)
+        raise
     finally:
         control.restore_signals()
-        summary["ticks"] = tree.count if tree is not None else 0
-        summary.update(_summarise(cell, stats, wall_start, initial, state, injected))
-        if pick is not None and state is not None:
-            summary.update(_summarise_pick(pick, state, cell, run_dir))
-        try:
-            cell.close()
-        finally:
-            if recorder is not None:
-                recorder.close(summary["status"])
-            try:
-                if options.html and recorder is not None:
-                    viewer = _write_viewer(run_dir, options.html)
-                    if viewer is not None:
-                        summary["html"] = str(viewer)
-            finally:
-                (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        if run_dir.exists():  # not discarded (a bad input before the first tick leaves nothing)
+            summary["ticks"] = tree.count if tree is not None else 0
+            summary.update(_summarise(cell, stats, wall_start, initial, state, injected))
+            if pick is not None and state is not None:
+                summary.update(_summarise_pick(pick, state, cell, run_dir))
+            _close_run(cell, recorder, summary, run_dir, options.html)
     summary["run_dir"] = str(run_dir)
     return summary
+
+
+def _close_run(cell: Cell, recorder, summary: dict[str, Any], run_dir: Path, html) -> None:
+    """Close the cell and the trace, write the viewer and the summary, whatever fails."""
+    try:
+        cell.close()
+    finally:
+        if recorder is not None:
+            recorder.close(summary["status"])
+        try:
+            if html and recorder is not None:
+                viewer = _write_viewer(run_dir, html)
+                if viewer is not None:
+                    summary["html"] = str(viewer)
+        finally:
+            (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+
+
+def _discard(run_dir: Path, cell: Cell, recorder, control: RunControl) -> None:
+    """Close what a run opened and remove its directory (nothing in it is worth keeping)."""
+    import shutil
+
+    control.restore_signals()
+    try:
+        cell.close()
+    finally:
+        if recorder is not None:
+            recorder.close("error")
+        shutil.rmtree(run_dir, ignore_errors=True)
 
 
 def _write_viewer(run_dir: Path, html: Path | bool) -> Path | None:

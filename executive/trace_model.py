@@ -26,25 +26,30 @@ class TraceError(Exception):
 
 
 def read_trace(path: Path | str) -> list[dict[str, Any]]:
-    """All whole records of a trace; a torn last line (a crash mid-write) is skipped."""
+    """All whole records of a trace; a torn last line (a crash mid-write) and corrupt lines
+    in the middle are skipped (`load_trace` says which)."""
     return _read(Path(path))[0]
 
 
-def _read(path: Path) -> tuple[list[dict[str, Any]], bool]:
+def _read(path: Path) -> tuple[list[dict[str, Any]], bool, list[int]]:
+    """Records, whether the last line is torn, and the numbers (1-based) of the corrupt
+    lines before it: a line that does not parse is skipped, the lines after it are read."""
     records: list[dict[str, Any]] = []
-    torn = False
+    bad: list[int] = []
+    last = 0
     with path.open("rb") as f:
-        for raw in f:
+        for number, raw in enumerate(f, start=1):
+            last = number
             try:
                 record = json.loads(raw)
             except (json.JSONDecodeError, UnicodeDecodeError):
-                torn = True  # a torn line: nothing after it can be trusted to be whole
-                break
+                record = None
             if not isinstance(record, dict):
-                torn = True
-                break
+                bad.append(number)
+                continue
             records.append(record)
-    return records, torn
+    torn = bool(bad) and bad[-1] == last
+    return records, torn, bad[:-1] if torn else bad
 
 
 @dataclass
@@ -118,6 +123,7 @@ class Trace:
     pending_events: list[dict[str, Any]]  # events after the last whole tick (a run that died mid-tick)
     end: dict[str, Any] | None  # the closing record; None if the run died or is still going
     torn: bool  # the file ended with a torn line
+    corrupt_lines: list[int] = field(default_factory=list)  # lines in the middle that did not parse (skipped)
 
     @property
     def run_dir(self) -> Path:
@@ -171,8 +177,16 @@ class Trace:
 
     def end_status(self) -> str:
         if self.end is not None:
-            return str(self.end.get("status") or "ended")
-        return "no end record (the run died or is still going)" + (", torn last line" if self.torn else "")
+            return str(self.end.get("status") or "ended") + self._damage()
+        return "no end record (the run died or is still going)" + (", torn last line" if self.torn else "") \
+            + self._damage()
+
+    def _damage(self) -> str:
+        if not self.corrupt_lines:
+            return ""
+        n = len(self.corrupt_lines)
+        shown = ", ".join(map(str, self.corrupt_lines[:5])) + (", ..." if n > 5 else "")
+        return f"; {n} corrupt line{'s' if n > 1 else ''} skipped (line {shown})"
 
 
 def load_trace(path: Path | str) -> Trace:
@@ -182,7 +196,7 @@ def load_trace(path: Path | str) -> Trace:
         path = path / TRACE_FILE
     if not path.exists():
         raise TraceError(f"no trace at {path}")
-    records, torn = _read(path)
+    records, torn, corrupt = _read(path)
     if not records or records[0].get("kind") != "header":
         raise TraceError(f"{path}: not a pickfirst trace (no header on the first line)")
     header = records[0]
@@ -213,7 +227,7 @@ def load_trace(path: Path | str) -> Trace:
         numbers.add(tick.tick)
     pending = [e for e in events if int(e.get("tick", 0)) not in numbers]
     return Trace(path=path, header=header, nodes=nodes, ticks=ticks, events=events, pending_events=pending,
-                 end=end, torn=torn)
+                 end=end, torn=torn, corrupt_lines=corrupt)
 
 
 def _nodes(tree: list[dict[str, Any]]) -> list[Node]:

@@ -59,6 +59,7 @@ class Option:
     kind: type | tuple[type, ...]
     default: Any = REQUIRED
     doc: str = ""
+    minimum: float | None = None  # numbers: the smallest value allowed
 
     @property
     def required(self) -> bool:

@@ -19,6 +19,8 @@ import json
 import sys
 from pathlib import Path
 
+from executive.commands.arg_types import output_dir
+
 from perception.errors import PerceptionInputError
 from perception.evaluation import counts_markdown, evaluate_split
 from perception.metrics import table_json, table_markdown
@@ -32,7 +34,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     aff = sub.add_parser("affordances", help="suction and grasp baselines vs. a data set's labels (Table 2)")
     aff.add_argument("--data", type=Path, required=True, help="data-set folder (pickfirst sim datagen --out)")
     aff.add_argument("--split", default="test", help="split to evaluate (default test)")
-    aff.add_argument("--out", type=Path, help="write table.md, table.json and counts.json here")
+    aff.add_argument("--out", type=output_dir, help="write table.md, table.json and counts.json here")
     aff.add_argument("--quiet", action="store_true", help="no progress lines")
     aff.set_defaults(func=cmd_affordances)
     rec = sub.add_parser("recognition", help="recognizers vs. a recognition data set (Table 3 layout)")
@@ -43,7 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     rec.add_argument("--model", type=Path, action="append", default=[],
                      help="a trained model file (pickfirst train recognition); repeat for several; its rows follow the colour matcher's")
     rec.add_argument("--device", default="cpu", help="where the models run: cpu, cuda (default cpu)")
-    rec.add_argument("--out", type=Path, help="write table.md and table.json here")
+    rec.add_argument("--out", type=output_dir, help="write table.md and table.json here")
     rec.set_defaults(func=cmd_recognition)
 
 

@@ -5,7 +5,7 @@ import argparse
 import json
 from pathlib import Path
 
-from executive.commands.arg_types import non_negative_int, positive_float
+from executive.commands.arg_types import non_negative_int, output_dir, output_file, positive_float, positive_int
 from executive.config import DEFAULT_DEPLOYMENT, load_deployment
 
 
@@ -16,7 +16,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("--deployment", type=Path, default=DEFAULT_DEPLOYMENT,
                      help="deployment TOML file (default: deployments/sim.toml)")
     run.add_argument("--seed", type=non_negative_int, help="scene seed (sim backends), overrides [sim].seed")
-    run.add_argument("--objects", type=non_negative_int,
+    run.add_argument("--objects", type=positive_int,
                      help="objects in the source (sim backends), overrides [sim].objects")
     run.add_argument("--budget", type=positive_float, help="time budget in seconds of the run clock")
     run.add_argument("--task", choices=("stow", "pick"), default="stow",
@@ -24,11 +24,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("--task-file", type=Path, metavar="PATH",
                      help="pick: ARC task files, a directory with item_location_file.json and order_file.json "
                           "(or one combined JSON file); in sim, default: an order drawn from the bins")
-    run.add_argument("--order-items", type=non_negative_int, default=5,
+    run.add_argument("--order-items", type=positive_int, default=5,
                      help="pick in sim without --task-file: items in the drawn order (default 5)")
-    run.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run directories go (default: runs)")
+    run.add_argument("--runs-dir", type=output_dir, default=Path("runs"), help="where run directories go (default: runs)")
     run.add_argument("--quiet", action="store_true", help="no progress lines, only the summary")
-    run.add_argument("--html", nargs="?", const=True, default=None, type=Path, metavar="FILE",
+    run.add_argument("--html", nargs="?", const=True, default=None, type=output_file, metavar="FILE",
                      help="also write the trace viewer (default FILE: <run dir>/trace.html)")
     run.set_defaults(func=cmd_run)
 

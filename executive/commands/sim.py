@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from executive.commands.arg_types import fraction, non_negative_float, non_negative_int, positive_int
+from executive.commands.arg_types import fraction, non_negative_float, non_negative_int, output_dir, positive_int
 from perception.dataset import write_heightmap
 
 EXIT_USAGE = 2
@@ -44,7 +44,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = sim.add_subparsers(dest="sim_command", required=True)
     dg = sub.add_parser("datagen", help="make a labelled suction / grasp data set (docs/datagen.md), "
                                         "or a recognition data set (--kind recognition, docs/recognition-data.md)")
-    dg.add_argument("--out", type=Path, required=True, help="data-set folder (one sub-folder per split)")
+    dg.add_argument("--out", type=output_dir, required=True, help="data-set folder (one sub-folder per split)")
     dg.add_argument("--kind", choices=("affordances", "recognition"), default="affordances",
                     help="affordances (default): suction and grasp labels; recognition: held items and the catalog")
     dg.add_argument("--samples-per-item", type=positive_int, default=4,

@@ -16,6 +16,8 @@ import json
 import sys
 from pathlib import Path
 
+from executive.commands.arg_types import output_file, output_file_or_stdout
+
 EXIT_NO_TRACE = 2
 
 
@@ -49,7 +51,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     html = sub.add_parser("html", help="a self-contained HTML viewer (timeline, tree, blackboard, artifacts)")
     common(html)
-    html.add_argument("-o", "--output", type=Path, help="the HTML file (default: <run dir>/trace.html)")
+    html.add_argument("-o", "--output", type=output_file, help="the HTML file (default: <run dir>/trace.html)")
     html.add_argument("--link-artifacts", action="store_true",
                       help="refer to artifact files by relative path instead of embedding them")
     html.set_defaults(func=cmd_html)
@@ -57,7 +59,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     export = sub.add_parser("export", help="Chrome trace-event JSON (Perfetto) or py_trees_js snapshots")
     common(export)
     export.add_argument("--format", choices=("chrome", "py_trees_js"), default="chrome", help="(default: chrome)")
-    export.add_argument("-o", "--output", default="-", help="file to write, - for stdout (default)")
+    export.add_argument("-o", "--output", default="-", type=output_file_or_stdout, help="file to write, - for stdout (default)")
     export.set_defaults(func=cmd_export)
 
 

@@ -17,6 +17,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from executive.commands.arg_types import output_file
+
 from perception.errors import PerceptionInputError
 
 EXIT_DATA = 2
@@ -30,7 +32,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = tr.add_subparsers(dest="train_command", required=True)
     rec = sub.add_parser("recognition", help="cross-domain recognition networks (Table 3 rows)")
     rec.add_argument("--data", type=Path, required=True, help="recognition data set (pickfirst sim datagen --kind recognition)")
-    rec.add_argument("--out", type=Path, required=True, help="model file to write")
+    rec.add_argument("--out", type=output_file, required=True, help="model file to write")
     rec.add_argument("--method", choices=METHODS, default=d.method, help=f"which Table 3 row (default {d.method})")
     rec.add_argument("--steps", type=int, default=d.steps, help=f"steps per trained observed stream (default {d.steps})")
     rec.add_argument("--teacher-steps", type=int, default=d.teacher_steps,

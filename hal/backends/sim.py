@@ -51,11 +51,11 @@ RELEASE_S = 0.25  # seconds for a let-go object to settle (60 physics steps)
 READ_SETTLE_S = 0.1  # a jaw reading waits at most this long for the fingers to stop
 
 SIM_SECTION_OPTIONS: dict[str, Option] = {
-    "seed": Option(int, 0, "seed of the scene: objects, poses, noise"),
-    "objects": Option(int, 10, "number of objects in the source bin"),
+    "seed": Option(int, 0, "seed of the scene: objects, poses, noise", minimum=0),
+    "objects": Option(int, 10, "number of objects in the source bin", minimum=1),
     "porous_fraction": Option(float, 0.1, "share of objects suction cannot seal on"),
     "depth_noise": Option(float, 0.0, "std dev of depth noise, metres"),
-    "camera_width": Option(int, 640, "overhead camera width, pixels (height is 3/4 of it)"),
+    "camera_width": Option(int, 640, "overhead camera width, pixels (height is 3/4 of it)", minimum=16),
     "camera_noise": Option(bool, True, "SR300-like depth noise and holes (edges, dark, transparent), colour noise"),
     "object_set": Option(str, "arc", "what the scene holds: 'arc' (the ARC 2017 items, half known, half novel; "
                                      "the catalog lists all of them) or 'blobs' (random_urdfs shapes, one colour each)"),

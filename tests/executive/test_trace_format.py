@@ -264,3 +264,15 @@ def test_a_failed_alternative_before_a_successful_one_is_a_failure_to_jump_to(tm
     assert trace.ticks[1].visits[1].status == "RUNNING" and trace.ticks[1].visits[1].end_us == 4  # replayed
     assert trace.ticks[1].attempt == 1 and trace.ticks[1].status == "RUNNING"
     assert not trace.ticks[0].failed() and trace.ticks[1].failed() and next_failure(trace, 0) == 1
+
+
+def test_a_corrupt_line_in_the_middle_is_skipped_and_named_not_called_a_torn_end(tmp_path):
+    path, _, _ = record(tmp_path)
+    lines = path.read_bytes().splitlines(keepends=True)
+    lines[3] = b'{"kind": "tick", "tick": \xff garbage\n'  # line 4 of the file
+    path.write_bytes(b"".join(lines))
+    trace = load_trace(path)
+    assert trace.corrupt_lines == [4] and not trace.torn
+    assert len(read_trace(path)) == len(lines) - 1  # everything after the bad line is read
+    assert trace.end is not None and "1 corrupt line skipped (line 4)" in trace.end_status()
+    assert "torn" not in trace.end_status()
