@@ -23,10 +23,12 @@ from hal.registry import REQUIRED, LocationInfo, Option
 from hal.faults import ERRORS as FAULT_ERRORS
 from hal.faults import FaultSpec
 from hal.safety import SafetyEnvelope, WorkspaceBox
+from trees.context import PolicySettings
 
 DEFAULT_DEPLOYMENT = Path(__file__).resolve().parents[1] / "deployments" / "sim.toml"
 
-TOP_LEVEL = {"deployment", "run", "safety", "locations", "recognition", "devices", "planner", "perception", "faults"}
+TOP_LEVEL = {"deployment", "run", "safety", "locations", "recognition", "devices", "planner", "perception", "faults",
+             "policy"}
 
 
 class ConfigError(Exception):
@@ -108,6 +110,7 @@ class Deployment:
     sections: dict[str, dict[str, Any]] = field(default_factory=dict)  # backend-owned sections, e.g. [sim]
     faults: tuple[FaultSpec, ...] = ()  # injected device faults, to rehearse recovery
     raw: dict[str, Any] = field(default_factory=dict)
+    policy: PolicySettings = field(default_factory=PolicySettings)  # [policy]: the tree's thresholds
 
 
 # -- small validators ----------------------------------------------------------------
@@ -266,6 +269,7 @@ def parse_deployment(raw: dict[str, Any], path: Path) -> Deployment:
         raise r.fail("run.clock", "'sim' needs a device with role = 'ground_truth' (the simulator's clock)")
 
     planner = _settings(r, raw, "planner", PlannerConfig)
+    policy = _settings(r, raw, "policy", PolicySettings)
     perception = _recognition_model(r, _settings(r, raw, "perception", PerceptionConfig))
 
     sections = {}
@@ -276,7 +280,7 @@ def parse_deployment(raw: dict[str, Any], path: Path) -> Deployment:
 
     faults = _faults(r, raw, devices)
     return Deployment(path, name, description, run, safety, locations, present_point, tuple(rec_cams), devices,
-                      planner, perception, sections, faults, raw)
+                      planner, perception, sections, faults, raw, policy)
 
 
 #: The model `recognizer = "two-stage"` uses when the deployment names none (docs/recognition-nets.md).

@@ -178,7 +178,7 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
             recognizer=_recognizer(deployment, items),
             masses=masses, state=state, started_at=clock.now(), goal=goal,
             product_images={it.name: list(it.images) for it in items},
-            tick_s=deployment.run.tick_s, max_attempts=deployment.run.max_attempts,
+            tick_s=deployment.run.tick_s, max_attempts=deployment.run.max_attempts, policy=deployment.policy,
         )
         clear_task_blackboard()
         tree = py_trees.trees.BehaviourTree(TREES[options.task]())

@@ -17,8 +17,6 @@ from trees.base import TaskBehaviour
 from trees.motion import above
 from trees.tools import carry_over, holding, lower_and_release, stop_holding
 
-BACK_IN_SOURCE_G = 20.0  # the source weighs within this of its reading before the pick
-BY_WEIGHT_KG = 0.008  # a dropped object is named by weight only when one candidate is this close
 
 
 def report_drop(behaviour: TaskBehaviour, name: str | None = None, where: str | None = None,
@@ -51,7 +49,7 @@ def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, 
     now = (yield from behaviour.weigh(scale)) if scale is not None and before is not None else None
     if now is not None:
         lost_kg = (before - now) / 1000.0
-        back = abs(lost_kg) * 1000.0 <= BACK_IN_SOURCE_G
+        back = abs(lost_kg) * 1000.0 <= task.policy.back_in_source_g
         if not back and name is None and name_by_weight:
             name, by_weight = _by_weight(behaviour, lost_kg), True
     state = task.state
@@ -89,15 +87,16 @@ def _landed_in(behaviour: TaskBehaviour, name: str):
         if scale is None or expected is None:
             continue
         grams = yield from behaviour.weigh(scale)
-        if grams is not None and abs(grams / 1000.0 - expected - mass) <= BY_WEIGHT_KG:
+        if grams is not None and abs(grams / 1000.0 - expected - mass) <= task.policy.by_weight_kg:
             return loc
     return None
 
 
 def _by_weight(behaviour: TaskBehaviour, lost_kg: float) -> str | None:
     """Which item the source is missing, if its weight says so unambiguously: the one
-    candidate within `BY_WEIGHT_KG` of what the source lost."""
-    near = [n for n, m in behaviour.candidate_masses().items() if abs(m - lost_kg) <= BY_WEIGHT_KG]
+    candidate within `policy.by_weight_kg` of what the source lost."""
+    near = [n for n, m in behaviour.candidate_masses().items()
+            if abs(m - lost_kg) <= behaviour.task.policy.by_weight_kg]
     return near[0] if len(near) == 1 else None
 
 
@@ -116,7 +115,6 @@ class SinglePick(TaskBehaviour):
     weight is more than any item the source can hold weighs: put it all back."""
 
     READS = ("recognition",)
-    HEAVIER_THAN_ANY_KG = 0.02  # this much over the heaviest candidate: more than one object
 
     def step(self):
         result = self.read("recognition")
@@ -137,4 +135,4 @@ class SinglePick(TaskBehaviour):
         if result.name is not None or result.measured_mass is None:
             return False
         masses = self.candidate_masses().values()
-        return bool(masses) and result.measured_mass > max(masses) + self.HEAVIER_THAN_ANY_KG
+        return bool(masses) and result.measured_mass > max(masses) + self.task.policy.heavier_than_any_kg

@@ -107,6 +107,20 @@ class MotionSettings:
 
 
 @dataclass
+class PolicySettings:
+    """The task's judgement calls (the deployment's `[policy]`): thresholds on weights and
+    confidences that decide what the tree does next."""
+
+    heavier_than_any_kg: float = 0.02  # weighs this much more than the heaviest candidate: more than one object
+    back_in_source_g: float = 20.0  # after a drop, the source within this of its reading before the pick: fell back in
+    by_weight_kg: float = 0.008  # a dropped object is named by weight only when one candidate is this close
+    ambiguous_confidence: float = 0.6  # a recognition less sure than this is ambiguous
+    presentations: int = 2  # looks at an ambiguous object (turned a quarter each time)
+    weight_candidates: int = 3  # still ambiguous: decide by weight among this many best candidates
+    place_confirm_fraction: float = 0.5  # the destination's scale must gain this share of the item's mass
+
+
+@dataclass
 class TaskContext:
     cell: Cell
     planner: PlannerLike
@@ -114,6 +128,7 @@ class TaskContext:
     budget_s: float
     perception: PerceptionSettings = field(default_factory=PerceptionSettings)
     motion: MotionSettings = field(default_factory=MotionSettings)
+    policy: PolicySettings = field(default_factory=PolicySettings)
     recognizer: Any = None  # view_distances + temperature: ProductIndex or LearnedRecognizer (executive.recognizers)
     masses: dict[str, float] = field(default_factory=dict)  # catalog weights, kg
     state: StateLike | None = None  # what is where; None: not tracked

@@ -72,7 +72,6 @@ class PickWithPrimitives(TaskBehaviour):
 
     READS = ("decision", "source_grams_before", "frames")
     WRITES = ("pick",)
-    HEAVIER_THAN_ANY_KG = 0.02  # the source lost this much more than its heaviest item: two objects
 
     def step(self) -> Status:
         cell, motion = self.task.cell, self.task.motion
@@ -143,7 +142,7 @@ class PickWithPrimitives(TaskBehaviour):
         if now is None:
             return False
         lost_kg = (before - now) / 1000.0
-        return bool(masses) and lost_kg > max(masses) + self.HEAVIER_THAN_ANY_KG
+        return bool(masses) and lost_kg > max(masses) + self.task.policy.heavier_than_any_kg
 
     def _refused(self, primitive, proposal, place: Place) -> str:
         """Why the safety envelope refuses this alternative's approach ("" if it does not)."""

@@ -7,7 +7,6 @@ from trees.base import TaskBehaviour
 from trees.checks import report_drop
 from trees.tools import carry_over, holding, lower_and_release
 
-CONFIRM_FRACTION = 0.5  # the bin's scale must gain at least this share of the object's mass
 
 
 class PlaceInStorage(TaskBehaviour):
@@ -41,7 +40,7 @@ class PlaceInStorage(TaskBehaviour):
             after = None if before is None else (yield from self.weigh(scale))
             gained = None if after is None else (after - before) / 1000.0
         expected = self.task.masses.get(name) if name else None
-        confirmed = gained is None or expected is None or gained >= CONFIRM_FRACTION * expected
+        confirmed = gained is None or expected is None or gained >= self.task.policy.place_confirm_fraction * expected
         self.bb.placed = {"bin": bin_name, "name": name, "gained_kg": gained, "confirmed": confirmed}
         self.task.emit("place", bin=bin_name, name=name, gained_kg=None if gained is None else round(gained, 4),
                        confirmed=confirmed, contact=down.hit)

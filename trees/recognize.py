@@ -34,18 +34,15 @@ class Recognize(TaskBehaviour):
     """Match the held object against the product images; weigh it by the source scale's delta.
 
     Weight comes from the scale under the source bin: its reading before the pick minus
-    its reading now. An ambiguous answer (confidence under `AMBIGUOUS`) is handled as the
+    its reading now. An ambiguous answer (confidence under `policy.ambiguous_confidence`) is handled as the
     paper's system does: show the object again turned a quarter about the tool axis (up
-    to `PRESENTATIONS` views in all, distances merged), then decide by weight alone among
+    to `policy.presentations` views in all, distances merged), then decide by weight alone among
     the best candidates, and else leave it unknown. SUCCESS with a result even when unsure
     (`name` may be None): the place step decides what an unknown object means.
     """
 
     READS = ("recognition_frames", "tcp_at_capture", "source_grams_before")
     WRITES = ("recognition",)
-    AMBIGUOUS = 0.6
-    PRESENTATIONS = 2
-    WEIGHT_CANDIDATES = 3
 
     def step(self):
         cell = self.task.cell
@@ -65,12 +62,12 @@ class Recognize(TaskBehaviour):
         temperature = self.task.recognizer.temperature
         result = identify(self._among(distances, allowed), measured, masses, visual_temperature=temperature)
         presentations, method = 1, "images and weight"
-        while self._ambiguous(result) and presentations < self.PRESENTATIONS:
+        while self._ambiguous(result) and presentations < self.task.policy.presentations:
             seen += yield from self._present_again(presentations, distances)
             presentations += 1
             result = identify(self._among(distances, allowed), measured, masses, visual_temperature=temperature)
         if self._ambiguous(result) and measured is not None:
-            top = [n for n, _ in result.candidates[:self.WEIGHT_CANDIDATES] if n in masses]
+            top = [n for n, _ in result.candidates[:self.task.policy.weight_candidates] if n in masses]
             by_weight = identify({}, measured, {n: masses[n] for n in top})
             if not self._ambiguous(by_weight):
                 result, method = by_weight, "weight among candidates"
@@ -97,7 +94,7 @@ class Recognize(TaskBehaviour):
         return dict(distances) if allowed is None else {n: d for n, d in distances.items() if n in allowed}
 
     def _ambiguous(self, result) -> bool:
-        return result.name is None or result.confidence < self.AMBIGUOUS
+        return result.name is None or result.confidence < self.task.policy.ambiguous_confidence
 
     def _look(self, frames, tcp, distances: dict[str, float]) -> int:
         """Merge each frame's visual distances into `distances` (min per item); returns the frames used.

@@ -146,3 +146,20 @@ def test_recognizer_and_its_model_file(tmp_path):
         load_deployment(write(tmp_path, SIM + '\n[perception]\nrecognizer = "n-net"\n'))
     dep = load_deployment(write(tmp_path, SIM + '\n[perception]\nrecognizer = "two-stage"\n'))
     assert dep.perception.recognition_model == str(SHIPPED_RECOGNITION_MODEL)  # the model in the package
+
+
+def test_the_trees_thresholds_are_a_policy_section_and_checked(tmp_path):
+    assert load_deployment(DEFAULT_DEPLOYMENT).policy.presentations == 2  # the defaults without a section
+    dep = load_deployment(write(tmp_path, SIM + "\n[policy]\npresentations = 3\nback_in_source_g = 35.0\n"))
+    assert dep.policy.presentations == 3 and dep.policy.back_in_source_g == 35.0
+    with pytest.raises(ConfigError, match="policy.bogus"):
+        load_deployment(write(tmp_path, SIM + "\n[policy]\nbogus = 1\n"))
+    with pytest.raises(ConfigError, match="policy.ambiguous_confidence"):
+        load_deployment(write(tmp_path, SIM + "\n[policy]\nambiguous_confidence = -0.5\n"))
+
+
+def test_the_tick_period_is_a_positive_run_setting(tmp_path):
+    assert load_deployment(DEFAULT_DEPLOYMENT).run.tick_s == 0.05
+    assert load_deployment(write(tmp_path, edit("max_attempts = 60", "max_attempts = 60\ntick_s = 0.1"))).run.tick_s == 0.1
+    with pytest.raises(ConfigError, match="run.tick_s"):
+        load_deployment(write(tmp_path, edit("max_attempts = 60", "max_attempts = 60\ntick_s = 0")))

@@ -8,6 +8,7 @@ from hal.cell import RecognitionStationInfo
 from hal.interfaces import RGBDCamera
 from hal.types import Intrinsics, RGBDFrame
 from perception.recognition import VISUAL_TEMPERATURE, held_view_distances
+from trees.context import PolicySettings
 from trees.recognize import Recognize
 from ticking import run_to_end
 
@@ -107,7 +108,7 @@ def test_weight_decides_when_the_images_pull_the_other_way(station):
     masses = {"cup": 0.33, "box": 0.35}
     rec, task, events, cam = station(looks, masses, 1000.0 - 350.0)
     result = result_of(rec)
-    assert result.name == "box" and result.confidence > Recognize.AMBIGUOUS
+    assert result.name == "box" and result.confidence > PolicySettings().ambiguous_confidence
     assert events[-1][1]["method"] == "weight among candidates" and cam.captures == 2
 
 
@@ -115,5 +116,5 @@ def test_still_ambiguous_is_unknown(station):
     looks = [{"cup": 0.3, "box": 0.3}]
     rec, task, events, cam = station(looks, {"cup": 0.2, "box": 0.2}, 800.0)
     result = result_of(rec)
-    assert events[-1][1]["method"] == "unknown" and result.confidence < Recognize.AMBIGUOUS
+    assert events[-1][1]["method"] == "unknown" and result.confidence < PolicySettings().ambiguous_confidence
     assert cam.captures == 2
