@@ -82,6 +82,7 @@ class RunStats:
     recoveries_failed: int = 0
     rejected: Counter = field(default_factory=Counter)  # proposals given up before trying, by reason
     dropped: int = 0  # objects lost from the tool in transfer
+    failed_recoveries_in_a_row: int = 0
     last: dict[str, Any] = field(default_factory=dict)
 
     def on_event(self, kind: str, data: dict[str, Any]) -> None:
@@ -105,8 +106,10 @@ class RunStats:
         elif kind == "recovery":
             if data.get("ok"):
                 self.recoveries += 1
+                self.failed_recoveries_in_a_row = 0
             else:
                 self.recoveries_failed += 1
+                self.failed_recoveries_in_a_row += 1
         self.last[kind] = data
 
 
@@ -296,6 +299,7 @@ def _task_clock(deployment: Deployment, cell: Cell) -> Clock:
 
 
 STALL_CYCLES = 3  # attempt cycles in a row without a pick attempt or a fault: nothing left to offer
+GIVE_UP_RECOVERIES = 3  # recoveries in a row that failed (each with its backoff): the device is down
 
 
 def _pacer(deployment: Deployment, cell: Cell, clock: Clock) -> Callable[[float], None]:
@@ -343,6 +347,10 @@ def _tick_until_done(tree: py_trees.trees.BehaviourTree, stats: RunStats, say: C
             finished = next((c for c in root.children if c.status is Status.SUCCESS), None)
             return "finished: " + (finished.feedback_message if finished is not None else "done")
         _report(tree, stats, say, task, shown)
+        if stats.failed_recoveries_in_a_row >= GIVE_UP_RECOVERIES:
+            down = stats.last["recovery"]
+            return (f"stopped: {down['device']} still down after {stats.failed_recoveries_in_a_row} recoveries "
+                    f"in a row ({down.get('error', '')})")
         attempts = sum(stats.attempts.values())
         if task.cycles != (mark[0] if mark else 0):
             if mark is not None:

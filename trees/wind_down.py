@@ -17,6 +17,7 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
+from hal.errors import HalError
 from trees.base import TaskBehaviour
 from trees.motion import above
 from trees.tools import GRIPPER_TOOL, carry_over, holding, lower_and_release, stop_holding
@@ -73,6 +74,17 @@ class PutDownHeld(TaskBehaviour):
     empty (vacuum off, jaws open) and the arm home."""
 
     def step(self):
+        """SUCCESS in any case: the task ends. A device that fails here (the arm that faulted
+        is why the budget ran out) leaves things as they are, and the trace says so."""
+        try:
+            return (yield from self._put_down())
+        except HalError as exc:
+            self.task.emit("fault", node=self.name, device=exc.device, operation=exc.operation,
+                           error=type(exc).__name__, detail=exc.detail)
+            self.feedback_message = f"could not put down what is held: {exc}"
+            return Status.SUCCESS
+
+    def _put_down(self):
         cell, motion = self.task.cell, self.task.motion
         source = cell.locations[self.source()]
         put_back = holding(cell)
