@@ -1,6 +1,6 @@
 """Run a task: build the cell from a deployment, tick the tree, write the run directory.
 
-    runs/<id>/trace.jsonl   the tick trace (executive/trace.py, docs/trace-format.md)
+    runs/<id>/trace.jsonl   the tick trace (executive/trace/recorder.py, docs/trace-format.md)
     runs/<id>/artifacts/    pictures the trace refers to (heightmaps, recognition crops)
     runs/<id>/summary.json  what happened, in numbers
     runs/<id>/trace.html    the trace viewer, with `RunOptions.html` (`pickfirst run --html`)
@@ -37,11 +37,10 @@ from executive.cell_builder import build_cell
 from executive.clock import Clock, SourceClock, WallClock
 from executive.config import ConfigError, Deployment
 from executive.control import RunControl
-from executive.goals import PickGoal, StowGoal
-from executive.pick_task import PickSetup, prepare_pick, write_final_locations
 from executive.planner import Planner
 from executive.recognizers import build_recognizer
 from executive.state import UNKNOWN, StateTracker, matches_truth
+from executive.task_kinds import PickTask, StowTask
 from executive.trace import TraceRecorder
 from hal.cell import Cell
 from hal.faults import FaultRecord, inject
@@ -49,7 +48,7 @@ from hal.interfaces import LifecycleState
 from perception.errors import PerceptionInputError
 from trees.base import clear_task_blackboard
 from trees.context import PerceptionSettings, TaskContext
-from trees.stow import TREES
+from trees.tasks import TREES
 
 log = logging.getLogger(__name__)
 
@@ -123,7 +122,7 @@ def _progress(stream: TextIO) -> Callable[[str], None]:
     return say
 
 
-def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], None] | None = None) -> dict[str, Any]:
+def run_task(deployment: Deployment, options: RunOptions, say: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run the task of `options.task` (stow by default) to the end; returns the summary
     (also written to summary.json)."""
     if options.task not in TREES:
@@ -149,32 +148,17 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
     control = options.control if options.control is not None else RunControl(run_dir)
     initial: list[str] | None = None
     state: StateTracker | None = None
-    pick: PickSetup | None = None
+    kind = _task_kind(deployment, options)
     stats = RunStats()
     try:
         cell.start()
         truth = cell.ground_truth
         clock = _task_clock(deployment, cell)
-        source = cell.source()
         items = cell.catalog.items()
         planner = Planner(deployment.planner, clock)
         masses = {it.name: it.mass for it in items}
-        if options.task == "pick":
-            seed = options.seed if options.seed is not None else int(deployment.sections.get("sim", {}).get("seed", 0))
-            pick = prepare_pick(cell, options.task_file, run_dir, seed, options.order_items)
-            state = StateTracker.for_locations(cell.locations, pick.initial, masses)
-            goal: Any = PickGoal(pick.targets, cell.storage(), planner, state)
-            initial = [i for loc in cell.storage() for i in pick.initial.get(loc, [])]
-            where = f"{len(pick.targets)} ordered items, {len(initial)} objects in {', '.join(cell.storage())}"
-        else:
-            initial = truth.contents(source) if truth is not None else None
-            # The sim's stow task says how many objects the tote holds, not which: each is
-            # recognized against the whole catalog (most of it distractors). A cell without
-            # a simulator starts with every catalog item listed in the source.
-            listed = [UNKNOWN] * len(initial) if initial is not None else list(masses)
-            state = StateTracker.for_locations(cell.locations, {source: listed}, masses)
-            goal = StowGoal(source, cell.storage(), planner, state)
-            where = f"{'?' if initial is None else len(initial)} objects in {source}"
+        setup = kind.setup(cell, planner, masses, run_dir)
+        state, goal, initial, where = setup.state, setup.goal, setup.initial, setup.where
         task = TaskContext(
             cell=cell.without_ground_truth(), planner=planner, clock=clock, budget_s=budget,
             perception=_perception_settings(deployment),
@@ -190,8 +174,7 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
                   "run_id": run_id,
                   "recognizer": {"kind": deployment.perception.recognizer,
                                  "model": deployment.perception.recognition_model or None}}
-        if pick is not None:
-            header["task"].update(task_files=str(pick.files), order=pick.targets)
+        header["task"].update(kind.header())
         recorder = TraceRecorder(run_dir / "trace.jsonl", tree, header, clock, artifacts=True,
                                  attempt=lambda: task.cycles)
         task.cell = recorder.trace_devices(task.cell)  # every HAL call of the tree becomes a trace event
@@ -228,8 +211,8 @@ def run_stow(deployment: Deployment, options: RunOptions, say: Callable[[str], N
         if run_dir.exists():  # not discarded (a bad input before the first tick leaves nothing)
             summary["ticks"] = tree.count if tree is not None else 0
             summary.update(_summarise(cell, stats, wall_start, initial, state, injected))
-            if pick is not None and state is not None:
-                summary.update(_summarise_pick(pick, state, cell, run_dir))
+            if state is not None:
+                summary.update(kind.summary(state, cell, run_dir))
             _close_run(cell, recorder, summary, run_dir, options.html)
     summary["run_dir"] = str(run_dir)
     return summary
@@ -251,6 +234,13 @@ def _close_run(cell: Cell, recorder, summary: dict[str, Any], run_dir: Path, htm
             (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
 
 
+def _task_kind(deployment: Deployment, options: RunOptions) -> StowTask | PickTask:
+    if options.task == "pick":
+        seed = options.seed if options.seed is not None else int(deployment.sections.get("sim", {}).get("seed", 0))
+        return PickTask(options.task_file, seed, options.order_items)
+    return StowTask()
+
+
 def _discard(run_dir: Path, cell: Cell, recorder, control: RunControl) -> None:
     """Close what a run opened and remove its directory (nothing in it is worth keeping)."""
     import shutil
@@ -265,7 +255,7 @@ def _discard(run_dir: Path, cell: Cell, recorder, control: RunControl) -> None:
 
 
 def _write_viewer(run_dir: Path, html: Path | bool) -> Path | None:
-    from executive.trace_html import write_html
+    from executive.trace.html import write_html
 
     out = run_dir / "trace.html" if html is True else Path(html)
     try:
@@ -439,27 +429,4 @@ def _summarise(cell: Cell, stats: RunStats, wall_start: float, initial: list[str
             log.warning("ground truth unavailable for the summary: %s", exc)
     attempts = out["attempts_total"]
     out["success_rate"] = round(out["successes_total"] / attempts, 4) if attempts else None
-    return out
-
-
-def _summarise_pick(pick: PickSetup, state: StateTracker, cell: Cell, run_dir: Path) -> dict[str, Any]:
-    """The order's outcome, and the final item location file ARC asked for."""
-    snapshot = state.snapshot()
-    delivered = sorted(item for item, box in pick.targets.items() if item in snapshot.get(box, []))
-    out: dict[str, Any] = {
-        "order": {"items": len(pick.targets), "delivered": len(delivered),
-                  "remaining": sorted(set(pick.targets) - set(delivered)), "task_files": str(pick.files)},
-    }
-    truth = cell.ground_truth
-    if truth is not None and truth.state is LifecycleState.ACTIVE:
-        try:
-            out["order"]["delivered_truth"] = sum(1 for item, box in pick.targets.items()
-                                                  if item in truth.contents(box))
-        except Exception as exc:
-            log.warning("ground truth unavailable for the order summary: %s", exc)
-    try:
-        out["item_location_file"] = str(write_final_locations(pick, snapshot, cell.source(),
-                                                              run_dir / "item_location_file.json"))
-    except OSError as exc:
-        log.warning("final item location file not written: %s", exc)
     return out

@@ -35,14 +35,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     deployment = load_deployment(args.deployment)
-    from executive.runner import RunOptions, run_stow  # heavy imports only once the file is valid
+    from executive.runner import RunOptions, run_task  # heavy imports only once the file is valid
 
     if args.task_file is not None and args.task != "pick":
         raise SystemExit("pickfirst: --task-file is for --task pick")
     options = RunOptions(seed=args.seed, objects=args.objects, budget_s=args.budget, runs_dir=args.runs_dir,
                          html=args.html, task=args.task, task_file=args.task_file, order_items=args.order_items)
     say = (lambda line: None) if args.quiet else None
-    summary = run_stow(deployment, options, say)
+    summary = run_task(deployment, options, say)
     keys = ("status", "objects_total", "objects_stowed", "recognition_correct", "attempts", "successes",
             "success_rate", "wall_s", "sim_s", "run_dir") + (("order",) if args.task == "pick" else ()) \
         + (("html",) if args.html else ())

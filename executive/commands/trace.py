@@ -82,7 +82,7 @@ def resolve_trace(run: str, runs_dir: Path) -> Path:
 
 
 def _load(args: argparse.Namespace):
-    from executive.trace_model import TraceError, load_trace
+    from executive.trace.model import TraceError, load_trace
 
     try:
         return load_trace(resolve_trace(args.run, args.runs_dir))
@@ -92,8 +92,8 @@ def _load(args: argparse.Namespace):
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    from executive import trace_show
-    from executive.trace_model import matching_nodes
+    from executive.trace import show as trace_show
+    from executive.trace.model import matching_nodes
 
     trace = _load(args)
     if trace is None:
@@ -132,7 +132,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_stats(args: argparse.Namespace) -> int:
-    from executive.trace_stats import compute_stats, format_stats
+    from executive.trace.stats import compute_stats, format_stats
 
     trace = _load(args)
     if trace is None:
@@ -143,7 +143,7 @@ def cmd_stats(args: argparse.Namespace) -> int:
 
 
 def cmd_html(args: argparse.Namespace) -> int:
-    from executive.trace_html import write_html
+    from executive.trace.html import write_html
 
     trace = _load(args)
     if trace is None:
@@ -155,7 +155,7 @@ def cmd_html(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from executive.trace_export import chrome_trace, pytrees_js_snapshots
+    from executive.trace.export import chrome_trace, pytrees_js_snapshots
 
     trace = _load(args)
     if trace is None:

@@ -264,12 +264,12 @@ def small_run(tmp_path_factory) -> Path:
     use, deterministic), with --html: its run directory."""
     if "small" not in _RUNS:
         from executive.config import DEFAULT_DEPLOYMENT, load_deployment
-        from executive.runner import RunOptions, run_stow
+        from executive.runner import RunOptions, run_task
 
         from blob_world import blob_deployment
 
         runs = tmp_path_factory.mktemp("trace-runs")
-        summary = run_stow(load_deployment(blob_deployment(DEFAULT_DEPLOYMENT, runs)),
+        summary = run_task(load_deployment(blob_deployment(DEFAULT_DEPLOYMENT, runs)),
                            RunOptions(seed=3, objects=3, runs_dir=runs, run_id="small", html=True),
                            lambda line: None)
         assert summary["status"].startswith("finished"), summary

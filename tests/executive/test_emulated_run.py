@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from executive.config import DEFAULT_DEPLOYMENT, load_deployment
-from executive.runner import RunOptions, run_stow
+from executive.runner import RunOptions, run_task
 from executive.trace import read_trace
 
 from blob_world import blob_deployment
@@ -21,11 +21,11 @@ def attempts(run_dir: Path) -> list[tuple]:
 
 
 def test_emulated_stow_matches_the_sim_run(tmp_path):
-    sim = run_stow(load_deployment(blob_deployment(DEFAULT_DEPLOYMENT, tmp_path)),
+    sim = run_task(load_deployment(blob_deployment(DEFAULT_DEPLOYMENT, tmp_path)),
                    RunOptions(seed=3, objects=3, runs_dir=tmp_path, run_id="sim"), lambda line: None)
     emu_dep = load_deployment(blob_deployment(EMULATED, tmp_path))
     assert emu_dep.devices["arm"].backend == "abb"
-    emu = run_stow(emu_dep, RunOptions(seed=3, objects=3, runs_dir=tmp_path, run_id="emu"), lambda line: None)
+    emu = run_task(emu_dep, RunOptions(seed=3, objects=3, runs_dir=tmp_path, run_id="emu"), lambda line: None)
     assert emu["status"] == sim["status"] == "finished: source is empty"
     assert emu["objects_stowed"] == sim["objects_stowed"] == 3
     assert emu["recognition_correct"] == sim["recognition_correct"]

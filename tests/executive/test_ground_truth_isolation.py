@@ -3,7 +3,7 @@ import traceback
 from pathlib import Path
 
 from executive.config import DEFAULT_DEPLOYMENT, load_deployment
-from executive.runner import RunOptions, run_stow
+from executive.runner import RunOptions, run_task
 from hal.interfaces import GroundTruth
 from hal.backends.sim import SimGroundTruth
 
@@ -37,7 +37,7 @@ def test_no_behaviour_holds_or_calls_the_ground_truth(tmp_path, monkeypatch):
         return original_setup(self, **kwargs)
     monkeypatch.setattr(base.TaskBehaviour, "setup", setup)
 
-    summary = run_stow(load_deployment(DEFAULT_DEPLOYMENT),
+    summary = run_task(load_deployment(DEFAULT_DEPLOYMENT),
                        RunOptions(seed=3, objects=2, runs_dir=tmp_path, run_id="gt"), lambda line: None)
     assert summary["attempts_total"] >= 1 and summary["state_matches_truth"] is not None  # the runner scored it
     assert cells_given, "the tree's behaviours were set up with the task"

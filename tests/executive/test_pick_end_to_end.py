@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from executive.config import load_deployment
-from executive.runner import RunOptions, run_stow
+from executive.runner import RunOptions, run_task
 from executive.task_files import TaskFileError, load_pick_task
 
 from blob_world import blob_deployment, blob_text
@@ -23,7 +23,7 @@ def deployment(tmp_path, per_bin: int):
 
 
 def pick(tmp_path, dep, run_id, **options):
-    return run_stow(dep, RunOptions(task="pick", runs_dir=tmp_path, run_id=run_id, **options), lambda line: None)
+    return run_task(dep, RunOptions(task="pick", runs_dir=tmp_path, run_id=run_id, **options), lambda line: None)
 
 
 def test_a_small_order_is_fulfilled_and_the_final_locations_are_written(tmp_path):

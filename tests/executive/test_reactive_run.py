@@ -9,8 +9,8 @@ import pytest
 from blob_world import blob_deployment
 from executive.config import DEFAULT_DEPLOYMENT, load_deployment
 from executive.control import RunControl, send
-from executive.runner import RunOptions, run_stow
-from executive.trace_model import load_trace
+from executive.runner import RunOptions, run_task
+from executive.trace.model import load_trace
 from hal.backends.sim import READ_SETTLE_S
 from sim.world import TIME_STEP
 
@@ -19,7 +19,7 @@ SEED, OBJECTS = 3, 2
 
 def run(tmp_path, run_id: str, **options):
     deployment = load_deployment(blob_deployment(DEFAULT_DEPLOYMENT, tmp_path))
-    return run_stow(deployment, RunOptions(seed=SEED, objects=OBJECTS, runs_dir=tmp_path / "runs", run_id=run_id,
+    return run_task(deployment, RunOptions(seed=SEED, objects=OBJECTS, runs_dir=tmp_path / "runs", run_id=run_id,
                                            **options), lambda line: None)
 
 

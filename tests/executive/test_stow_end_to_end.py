@@ -6,7 +6,7 @@ import sys
 import pytest
 
 from executive.config import DEFAULT_DEPLOYMENT, load_deployment
-from executive.runner import RunOptions, run_stow
+from executive.runner import RunOptions, run_task
 from executive.trace import FORMAT, read_trace
 
 from blob_world import blob_deployment
@@ -16,7 +16,7 @@ def stow(tmp_path, seed, objects, run_id="run", deployment=None):
     """A stow in the blob world (the tree's logic, on an easy scene), or in `deployment`."""
     dep = load_deployment(deployment or blob_deployment(DEFAULT_DEPLOYMENT, tmp_path / "deployments"))
     lines = []
-    summary = run_stow(dep, RunOptions(seed=seed, objects=objects, runs_dir=tmp_path, run_id=run_id), lines.append)
+    summary = run_task(dep, RunOptions(seed=seed, objects=objects, runs_dir=tmp_path, run_id=run_id), lines.append)
     return summary, lines
 
 
@@ -102,7 +102,7 @@ def test_the_learned_two_stage_recognizer_runs_in_the_tree(tmp_path):
 
 def test_budget_spent_finishes_cleanly_and_lists_what_remains(tmp_path):
     dep = load_deployment(blob_deployment(DEFAULT_DEPLOYMENT, tmp_path))
-    summary = run_stow(dep, RunOptions(seed=3, objects=4, budget_s=5.0, runs_dir=tmp_path, run_id="r"),
+    summary = run_task(dep, RunOptions(seed=3, objects=4, budget_s=5.0, runs_dir=tmp_path, run_id="r"),
                        lambda line: None)
     assert summary["status"].startswith("finished: budget spent")
     assert summary["objects_stowed"] + len(summary["remaining"]) == 4
@@ -141,7 +141,7 @@ at = [2]
 def test_injected_camera_and_arm_faults_are_recovered_and_nothing_is_lost(tmp_path):
     path = tmp_path / "faulty.toml"
     path.write_text(blob_deployment(DEFAULT_DEPLOYMENT, tmp_path).read_text() + FAULTS)
-    summary = run_stow(load_deployment(path), RunOptions(seed=3, objects=4, runs_dir=tmp_path, run_id="f"),
+    summary = run_task(load_deployment(path), RunOptions(seed=3, objects=4, runs_dir=tmp_path, run_id="f"),
                        lambda line: None)
     assert summary["status"] == "finished: source is empty"
     assert summary["objects_stowed"] == 4
@@ -173,7 +173,7 @@ def test_acceptance_twenty_objects_known_and_novel(tmp_path, seed):
 @pytest.mark.slow
 def test_acceptance_twenty_objects_with_camera_disconnects_and_an_arm_fault(tmp_path):
     """Issue #4: a camera disconnect about every 10 picks and one arm fault; nothing is lost."""
-    summary = run_stow(load_deployment(blob_deployment(FAULT_DEPLOYMENT, tmp_path)),
+    summary = run_task(load_deployment(blob_deployment(FAULT_DEPLOYMENT, tmp_path)),
                        RunOptions(runs_dir=tmp_path, run_id="faults"),
                        lambda line: None)
     assert summary["objects_stowed"] == 20 and summary["remaining"] == []

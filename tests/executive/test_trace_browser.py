@@ -7,7 +7,7 @@ import json
 import pytest
 
 from conftest_trace import ARTIFACTS, browser, chromium, small_run  # noqa: F401  (fixtures; chromium first: no run when it skips)
-from executive.trace_model import load_trace
+from executive.trace.model import load_trace
 
 COLORS = {"SUCCESS": (0x2E, 0x9D, 0x44), "FAILURE": (0xD3, 0x3C, 0x3C), "RUNNING": (0x34, 0x70, 0xD6),
           "INVALID": (0xD9, 0xA4, 0x00)}

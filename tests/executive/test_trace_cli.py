@@ -12,10 +12,10 @@ import termios
 import time
 
 from conftest_trace import small_run  # noqa: F401  (fixture)
-from executive.trace_model import (load_trace, matching_nodes, next_failure, prev_failure, read_trace, step,
+from executive.trace.model import (load_trace, matching_nodes, next_failure, prev_failure, read_trace, step,
                                    visible_nodes)
-from executive.trace_schema import validate_trace
-from executive.trace_show import ShowState, handle_key, parse_keys, render_tick
+from executive.trace.schema import validate_trace
+from executive.trace.show import ShowState, handle_key, parse_keys, render_tick
 
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
 

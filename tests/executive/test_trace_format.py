@@ -11,10 +11,10 @@ import pytest
 from py_trees.common import Access, Status
 
 from executive.trace import FORMAT, TraceRecorder, read_trace, summarise
-from executive.trace_model import load_trace, next_failure
-from executive.trace_schema import EVENT_TYPES, RECORDS, TICK, TREE_NODE, VISIT, validate_trace
-from executive.trace_show import render_tick
-from executive.trace_stats import compute_stats
+from executive.trace.model import load_trace, next_failure
+from executive.trace.schema import EVENT_TYPES, RECORDS, TICK, TREE_NODE, VISIT, validate_trace
+from executive.trace.show import render_tick
+from executive.trace.stats import compute_stats
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -186,7 +186,7 @@ def test_a_truncated_trace_still_loads(tmp_path, cut):
     compute_stats(trace)  # the readers work on what is there
     for k in range(len(trace.ticks)):
         render_tick(trace, k)
-    from executive.trace_html import render_html
+    from executive.trace.html import render_html
     assert "trace-data" in render_html(trace)
 
 

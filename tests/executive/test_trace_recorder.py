@@ -7,9 +7,9 @@ import pytest
 from py_trees.common import Status
 
 from executive.trace import TraceRecorder
-from executive.trace_artifacts import ArtifactRenderer
-from executive.trace_model import load_trace, read_trace
-from executive.trace_schema import validate_trace
+from executive.trace.artifacts import ArtifactRenderer
+from executive.trace.model import load_trace, read_trace
+from executive.trace.schema import validate_trace
 from hal.cell import Cell, RecognitionStationInfo
 from hal.errors import DeviceFault, LifecycleError
 from hal.interfaces import GroundTruth, LifecycleState, Scale

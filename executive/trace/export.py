@@ -19,7 +19,7 @@ import datetime as _dt
 import html
 from typing import Any
 
-from executive.trace_model import Trace
+from executive.trace.model import Trace
 
 PID = 1
 TID_TREE, TID_HAL, TID_EVENTS = 1, 2, 3
@@ -77,7 +77,7 @@ def _epoch(trace: Trace) -> float | None:
 
 
 def pytrees_js_snapshots(trace: Trace) -> list[dict[str, Any]]:
-    from executive.trace_show import brief
+    from executive.trace.show import brief
 
     epoch = _epoch(trace)
     out = []

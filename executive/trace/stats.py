@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections import Counter, defaultdict
 from typing import Any
 
-from executive.trace_model import Trace, relative_time
+from executive.trace.model import Trace, relative_time
 
 
 def compute_stats(trace: Trace) -> dict[str, Any]:

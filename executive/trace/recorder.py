@@ -17,7 +17,7 @@ The recorder is a py_trees visitor (which nodes were ticked, in order, and when)
 post-tick handler that writes the tick. It is built to cost little per tick: the line
 is assembled from cached fragments, values are summarised only when a blackboard key
 was written, and artifacts are drawn only in ticks that wrote the keys they show.
-Reading traces back is `executive.trace_model` (no numpy or py_trees needed).
+Reading traces back is `executive.trace.model` (no numpy or py_trees needed).
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ import py_trees
 from py_trees.blackboard import ActivityType, Blackboard
 from py_trees.common import Status
 
-from executive.trace_model import FORMAT, read_trace  # noqa: F401  (read_trace is part of this module's API)
+from executive.trace.model import FORMAT, read_trace  # noqa: F401  (read_trace is part of this module's API)
 
 log = logging.getLogger(__name__)
 
@@ -198,7 +198,7 @@ class TraceRecorder:
         self._blackboard = blackboard
         self._artifacts = None
         if artifacts:
-            from executive.trace_artifacts import ArtifactRenderer  # cv2 only when drawing
+            from executive.trace.artifacts import ArtifactRenderer  # cv2 only when drawing
 
             folder = self.path.parent / "artifacts" if artifacts is True else Path(artifacts)
             self._artifacts = ArtifactRenderer(folder, self.path.parent)
@@ -343,7 +343,7 @@ class TraceRecorder:
     def trace_devices(self, cell):
         """A copy of `cell` whose devices record each public call as a `hal` event
         (the ground-truth device, which only scores a simulated run, is left out)."""
-        from executive.trace_hal import traced_cell
+        from executive.trace.hal_calls import traced_cell
 
         return traced_cell(cell, self.hal_call)
 

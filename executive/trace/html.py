@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from executive.trace_model import Trace, load_trace, relative_time
+from executive.trace.model import Trace, load_trace, relative_time
 
 MAX_EMBED_BYTES = 256 * 1024 * 1024  # artifacts beyond this total are linked, not embedded
 

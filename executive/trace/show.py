@@ -17,7 +17,7 @@ import sys
 from dataclasses import dataclass
 from typing import Any, Iterable, TextIO
 
-from executive.trace_model import (
+from executive.trace.model import (
     Tick,
     Trace,
     matching_nodes,
