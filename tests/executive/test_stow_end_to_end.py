@@ -43,7 +43,7 @@ def test_small_scene_is_stowed_completely_and_traced(tmp_path):
     ticks = [r for r in rest if r["kind"] == "tick"]
     assert ticks[-1]["status"] == "SUCCESS" and all(t["status"] != "SUCCESS" for t in ticks[:-1])
     ids = {n["id"] for n in header["tree"]}
-    assert all(node["id"] in ids for t in ticks for node in t["nodes"])
+    assert all(i in ids for t in ticks for i in t.get("visited", []) + [c[0] for c in t.get("changes", [])])
     events = [r for r in rest if r["kind"] == "event"]
     attempts = [e for e in events if e["type"] == "attempt"]
     assert len(attempts) == summary["attempts_total"]
