@@ -137,3 +137,50 @@ def test_control_refuses_a_folder_that_is_not_a_running_run(tmp_path, plain, cap
     assert main(["control", plain[0]["run_dir"], "pause"]) == 2  # it has ended
     assert "has ended" in capsys.readouterr().err
     assert not (tmp_path / "control").exists()
+
+
+FAULTS = """
+[[faults]]
+device = "arm"
+operation = "guarded_move"
+error = "disconnected"
+at = [3]
+
+[[faults]]
+device = "tote_cam_0"
+operation = "capture"
+error = "disconnected"
+at = [2]
+
+[[faults]]
+device = "tote_scale"
+operation = "reading"
+error = "timeout"
+at = [4]
+"""
+
+
+def test_faults_while_actions_run_are_recovered_and_the_trace_shows_the_failed_branch(tmp_path):
+    """A socket dropped mid-motion (the arm's 3rd guarded move fails on its first poll),
+    a camera that disconnects, a scale that goes silent: each is recovered, the task
+    finishes with the tracker true."""
+    deployment = blob_deployment(DEFAULT_DEPLOYMENT, tmp_path)
+    deployment.write_text(deployment.read_text() + FAULTS)
+    summary = run_task(load_deployment(deployment), RunOptions(seed=SEED, objects=OBJECTS, runs_dir=tmp_path / "runs",
+                                                              run_id="faults"), lambda line: None)
+    assert summary["status"] == "finished: source is empty" and summary["state_matches_truth"] is True
+    assert summary["faults_injected"] == 3 and summary["faults"] == 3 and summary["recoveries"] == 3
+    trace = load_trace(tmp_path / "runs" / "faults")
+    faults = {e["device"]: e for e in events(trace, "fault")}
+    assert set(faults) == {"arm", "tote_cam_0", "tote_scale"}
+    assert faults["tote_cam_0"].get("degraded") and faults["tote_scale"].get("degraded")  # the attempt went on
+    # the arm fault came while the motion ran: its action is recorded as failed, and in that
+    # tick the attempt branch failed, then the recovery subtree brought the arm back
+    arm = faults["arm"]
+    moves = [e for e in events(trace, "hal") if e["device"] == "arm" and e["operation"] == "guarded_move"]
+    assert moves[2]["action"] == "failed" and moves[2]["error"] == "DeviceDisconnected"
+    names = {n.name: n.id for n in trace.nodes}
+    tick = trace.ticks[trace.index_of_tick(arm["tick"])]
+    assert tick.visits[names["attempt"]].status == "FAILURE"
+    recovered = next(e for e in events(trace, "recovery") if e["device"] == "arm")
+    assert recovered["ok"] and recovered["tick"] >= arm["tick"]
