@@ -4,8 +4,9 @@
     └── device fault (sequence)
         ├── a device faulted?          the blackboard's `fault` record
         └── recover device             close + configure + activate with backoff;
-                                       an arm goes home, and whatever it still holds
-                                       is put back into the source bin
+                                       after the arm, the cup or the jaws, the arm goes
+                                       home, and whatever the tool still holds is put
+                                       back into the source bin
 
 The stow tree runs this after a failed attempt. A recovered device makes the tick
 RUNNING (the task goes on; the next tick retries the cycle); no fault, or a device
@@ -19,7 +20,7 @@ from py_trees.common import Status
 
 from hal.actions import Timer
 from hal.errors import HalError
-from hal.interfaces import Arm, LifecycleState
+from hal.interfaces import Arm, LifecycleState, ParallelGripper, SuctionCup
 from trees.base import TaskBehaviour
 from trees.motion import above
 from trees.tools import carry_over, holding, lower_and_release
@@ -60,8 +61,8 @@ class RecoverDevice(TaskBehaviour):
             try:
                 if device.state is not LifecycleState.ACTIVE:
                     device.recover()
-                if isinstance(device, Arm):
-                    yield from self._home_and_put_back(device)
+                if isinstance(device, (Arm, SuctionCup, ParallelGripper)):  # the tool may still hold something
+                    yield from self._home_and_put_back(self.task.cell.arm)
                 break
             except HalError as exc:
                 last_error = str(exc)
@@ -82,7 +83,7 @@ class RecoverDevice(TaskBehaviour):
             centre = np.asarray(source.center, dtype=float)
             yield from carry_over(cell, centre, motion)
             yield from lower_and_release(cell, centre, motion)
-            self.task.emit("put_back", location=source.name, reason="arm fault")
+            self.task.emit("put_back", location=source.name, reason=f"{self.read('fault').device} fault")
         yield arm.start_home()
 
 

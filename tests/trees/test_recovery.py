@@ -73,3 +73,21 @@ def test_no_fault_means_nothing_to_recover(scripted):
     task, events = scripted()
     assert tick(create_recovery_tree(), task) is Status.FAILURE
     assert events == []
+
+
+class SuckHere(TaskBehaviour):
+    def step(self):
+        yield self.task.cell.suction.start_on()
+        return Status.SUCCESS
+
+
+def test_a_suction_fault_while_the_vacuum_builds_up_puts_back_what_the_cup_caught(scripted):
+    task, events = scripted(good_spots=[(0.6, 0.0)])
+    suction = task.cell.suction
+    inject(suction, FaultSpec("suction", "on", "protocol", at=(1,)))  # fails mid-action: the cup has sealed
+    root = py_trees.composites.Selector("root", memory=True, children=[SuckHere("suck"), create_recovery_tree()])
+    assert tick(root, task) is Status.SUCCESS
+    kinds = [k for k, _ in events]
+    assert kinds == ["fault", "put_back", "recovery"], kinds
+    assert events[1][1]["reason"] == "suction fault" and suction.calls[-1] == "off"
+    assert suction.state is LifecycleState.ACTIVE
