@@ -184,3 +184,29 @@ def test_faults_while_actions_run_are_recovered_and_the_trace_shows_the_failed_b
     assert tick.visits[names["attempt"]].status == "FAILURE"
     recovered = next(e for e in events(trace, "recovery") if e["device"] == "arm")
     assert recovered["ok"] and recovered["tick"] >= arm["tick"]
+
+
+def test_the_run_gives_up_when_a_device_stays_down_and_says_which():
+    import py_trees
+    from py_trees.common import Status
+
+    from executive.clock import ManualClock
+    from executive.runner import RunStats, _tick_until_done
+    from trees.base import TaskBehaviour
+    from trees.context import TaskContext
+
+    class CannotReconnect(TaskBehaviour):
+        def step(self):
+            self.task.emit("recovery", device="tote_cam_0", ok=False, tries=3, error="no answer")
+            return Status.FAILURE
+
+    stats = RunStats()
+    clock = ManualClock()
+    task = TaskContext(cell=None, planner=None, clock=clock, budget_s=100.0)  # type: ignore[arg-type]
+    task.emit = lambda kind, **data: stats.on_event(kind, data)
+    tree = py_trees.trees.BehaviourTree(CannotReconnect("recover"))
+    tree.setup(task=task)
+    ended = _tick_until_done(tree, stats, lambda line: None, clock, task,
+                             lambda t: clock.advance(max(0.0, t - clock.now())), RunControl(None), task.emit)
+    assert ended == "stopped: tote_cam_0 still down after 3 recoveries in a row (no answer)"
+    assert tree.count == 3
