@@ -62,7 +62,10 @@ class RecoverDevice(TaskBehaviour):
                 if device.state is not LifecycleState.ACTIVE:
                     device.recover()
                 if isinstance(device, (Arm, SuctionCup, ParallelGripper)):  # the tool may still hold something
-                    yield from self._home_and_put_back(self.task.cell.arm)
+                    arm = self.task.cell.arm
+                    if arm.state is not LifecycleState.ACTIVE:  # it faulted too (putting back on an earlier try)
+                        arm.recover()
+                    yield from self._home_and_put_back(arm)
                 break
             except HalError as exc:
                 last_error = str(exc)
