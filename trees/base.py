@@ -99,8 +99,9 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
             self._abandon()
             self.feedback_message = f"device error: {exc}"
             self.bb.fault = DeviceFaultRecord(exc.device, exc.operation, type(exc).__name__, exc.detail, self.name)
-            self.task.emit("fault", node=self.name, device=exc.device, operation=exc.operation,
-                           error=type(exc).__name__, detail=exc.detail)
+            if not getattr(exc, "reported", False):  # `degrade` reported it already
+                self.task.emit("fault", node=self.name, device=exc.device, operation=exc.operation,
+                               error=type(exc).__name__, detail=exc.detail)
             return Status.FAILURE
 
     def _resume(self) -> Status:
@@ -219,6 +220,7 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
         `recovery`; a device that stays down is left to the recovery subtree next time."""
         self.task.emit("fault", node=self.name, device=exc.device, operation=exc.operation,
                        error=type(exc).__name__, detail=exc.detail, degraded=True)
+        exc.reported = True  # type: ignore[attr-defined]  (raised again when no camera answers: counted once)
         try:
             device.recover()
         except HalError as again:

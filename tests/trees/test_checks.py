@@ -111,3 +111,41 @@ def test_an_unknown_heavier_than_any_item_is_a_double_pick(cell_with_scale):
     assert events[-1][0] == "put_back" and events[-1][1]["name"] is None
     write(recognition=RecognitionResult(None, 0.0, [("cup", 0.8)], measured_mass=0.36))  # light enough to be one
     assert tick(SinglePick(), task) is Status.SUCCESS
+
+
+def test_a_capture_with_every_camera_failing_is_one_fault_each_and_fails(cell_with_scale):
+    from hal.faults import FaultSpec, inject
+    from hal.interfaces import RGBDCamera
+    from trees.base import TaskBehaviour
+
+    class Capture(TaskBehaviour):
+        def __init__(self, cameras):
+            super().__init__("capture")
+            self.cameras = cameras
+
+        def step(self):
+            yield from self.capture(self.cameras)
+            return Status.SUCCESS
+
+    class Camera(RGBDCamera):
+        serial = "fake"
+
+        def _capture(self):
+            return "frame"
+
+        def _intrinsics(self):
+            return None
+
+        def _pose(self):
+            return None
+
+    task, events = cell_with_scale(1000.0)
+    cams = [Camera("cam_a"), Camera("cam_b")]
+    for cam in cams:
+        cam.configure(), cam.activate()
+        inject(cam, FaultSpec(cam.name, "capture", "disconnected", at=(1,)))
+    assert tick(Capture(cams), task) is Status.FAILURE
+    faults = [d for k, d in events if k == "fault"]
+    assert [f["device"] for f in faults] == ["cam_a", "cam_b"]  # each once, though the last one fails the step
+    assert [d["ok"] for k, d in events if k == "recovery"] == [True, True]
+    assert tick(Capture(cams), task) is Status.SUCCESS  # reconnected: the next capture has both views
