@@ -32,6 +32,7 @@ import enum
 import threading
 import time
 from collections.abc import Callable, Generator
+from contextlib import nullcontext
 from typing import Any, Generic, TypeVar
 
 from hal.errors import HalError
@@ -157,17 +158,13 @@ class _RoutineAction(Action[T]):
         super().__init__(device.name, operation)
         self._owner = device
         self._routine = routine
-        self._lock = lock
+        self._lock = lock if lock is not None else nullcontext()
 
     def _slice(self) -> float | None:
         """Run one slice; None once the action is done."""
         try:
-            if self._lock is not None:
-                with self._lock, self._owner._faults(self.operation):
-                    seconds = next(self._routine)
-            else:
-                with self._owner._faults(self.operation):
-                    seconds = next(self._routine)
+            with self._lock, self._owner._faults(self.operation):
+                seconds = next(self._routine)
         except StopIteration as done:
             self._finish(ActionState.SUCCEEDED, done.value)
             return None
@@ -178,10 +175,7 @@ class _RoutineAction(Action[T]):
 
     def _halt(self) -> None:
         try:
-            if self._lock is not None:
-                with self._lock:
-                    self._routine.close()
-            else:
+            with self._lock:
                 self._routine.close()
         except HalError as exc:  # stopping failed too: the device is in trouble
             self._finish(ActionState.FAILED, error=exc)
@@ -228,10 +222,11 @@ class ThreadAction(Action[T]):
     """A blocking exchange run in a worker thread; `stop_fn` stops the device from outside it."""
 
     def __init__(self, device: Any, operation: str, fn: Callable[[], T],
-                 stop_fn: Callable[[], None] | None = None) -> None:
+                 stop_fn: Callable[[], None] | None = None, progress: Callable[[], Any] | None = None) -> None:
         super().__init__(device.name, operation)
         self._owner = device
         self._stop_fn = stop_fn
+        self._progress = progress
         self._outcome: tuple[ActionState, Any, HalError | None] | None = None
         self._thread = threading.Thread(target=self._work, args=(fn,), name=f"{device.name}-{operation}",
                                         daemon=True)
@@ -248,6 +243,9 @@ class ThreadAction(Action[T]):
                              HalError(self.device, self.operation, f"{type(exc).__name__}: {exc}"))
         else:
             self._outcome = (ActionState.SUCCEEDED, result, None)
+
+    def progress(self) -> Any:
+        return None if self._progress is None else self._progress()
 
     def _advance(self, dt: float) -> None:
         if self._outcome is not None:
@@ -277,19 +275,19 @@ class FailedAction(Action[Any]):
     the real action has been started and is stopped there, as a device that faults
     mid-command."""
 
-    def __init__(self, inner: Action[Any], error: HalError, fail: Callable[[], None]) -> None:
+    def __init__(self, device: Any, inner: Action[Any], error: HalError) -> None:
         super().__init__(inner.device, inner.operation)
-        self._inner, self._error, self._fail = inner, error, fail
+        self._owner, self._inner, self._error = device, inner, error
 
     def _advance(self, dt: float) -> None:
         self._inner.poll(dt)
         self._inner.stop()
         try:
-            self._fail()
-        except HalError as exc:
-            self._finish(ActionState.FAILED, error=exc)
-        else:
-            self._finish(ActionState.FAILED, error=self._error)
+            with self._owner._faults(self.operation):  # the device goes to FAULT, as if it had failed
+                raise self._error
+        except HalError:
+            pass
+        self._finish(ActionState.FAILED, error=self._error)
 
     def _halt(self) -> None:
         self._inner.stop()

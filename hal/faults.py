@@ -54,6 +54,17 @@ class FaultRecord:
     injected: int = 0
     log: list[int] = field(default_factory=list)  # call numbers that failed
 
+    def next_call(self, device: str, operation: str) -> HalError | None:
+        """Count a call of `operation`; the error to raise if this one is to fail."""
+        if operation != self.spec.operation:
+            return None
+        self.calls += 1
+        if not self.spec.fires(self.calls, self.injected):
+            return None
+        self.injected += 1
+        self.log.append(self.calls)
+        return ERRORS[self.spec.error](device, operation, f"injected {self.spec.error} (call {self.calls})")
+
 
 def inject(device: Device, spec: FaultSpec) -> FaultRecord:
     """Make `device` fail as `spec` says; returns the live counters."""
@@ -61,16 +72,12 @@ def inject(device: Device, spec: FaultSpec) -> FaultRecord:
     original: Callable[..., Any] = device._call
 
     def failing_call(operation: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
-        if operation != spec.operation:
+        error = record.next_call(device.name, operation)
+        if error is None:
             return original(operation, fn, *args, **kwargs)
-        record.calls += 1
-        if not spec.fires(record.calls, record.injected):
-            return original(operation, fn, *args, **kwargs)
-        record.injected += 1
-        record.log.append(record.calls)
 
         def fail(*_a: Any, **_k: Any) -> Any:
-            raise ERRORS[spec.error](device.name, operation, f"injected {spec.error} (call {record.calls})")
+            raise error
 
         return original(operation, fail)
 
@@ -78,20 +85,8 @@ def inject(device: Device, spec: FaultSpec) -> FaultRecord:
 
     def failing_begin(operation: str, factory: Callable[..., Action[Any]], *args: Any) -> Action[Any]:
         action = original_begin(operation, factory, *args)
-        if operation != spec.operation:
-            return action
-        record.calls += 1
-        if not spec.fires(record.calls, record.injected):
-            return action
-        record.injected += 1
-        record.log.append(record.calls)
-        error = ERRORS[spec.error](device.name, operation, f"injected {spec.error} (call {record.calls})")
-
-        def fail() -> None:
-            with device._faults(operation):
-                raise error
-
-        return FailedAction(action, error, fail)
+        error = record.next_call(device.name, operation)
+        return action if error is None else FailedAction(device, action, error)
 
     device._call = failing_call  # type: ignore[method-assign]
     device._begin = failing_begin  # type: ignore[method-assign]

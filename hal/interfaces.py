@@ -273,10 +273,6 @@ class Arm(Device):
     def home(self) -> Pose:
         return self.move_to(self._home_pose())
 
-    def home_pose(self) -> Pose:
-        """Where `home()` goes."""
-        return self._home_pose()
-
     def _start_move_to(self, target: Pose, speed: float) -> Action[Pose]:
         return self._once("move_to", self._move_to, target, speed)
 

@@ -333,9 +333,8 @@ class AbbRapidArm(Arm):
 
     def _motion(self, operation: str, run) -> Action[Any]:
         """A motion's RAPID exchange in a worker thread; stopped through the stop channel."""
-        action = ThreadAction(self, operation, run, stop_fn=self._send_stop if self.stop_port else None)
-        action.progress = self.logged_pose  # type: ignore[method-assign]
-        return action
+        return ThreadAction(self, operation, run, stop_fn=self._send_stop if self.stop_port else None,
+                            progress=self.logged_pose)
 
     def _send_stop(self) -> None:
         """`stop #` on the stop channel; returns once the controller says the robot stands still."""

@@ -24,9 +24,10 @@ def blob_text(text: str) -> str:
     return text
 
 
-def blob_deployment(source: Path, folder: Path, name: str | None = None) -> Path:
-    """Write the blob-world copy of deployment `source` into `folder`; its path."""
+def blob_deployment(source: Path, folder: Path, name: str | None = None, extra: str = "") -> Path:
+    """Write the blob-world copy of deployment `source` into `folder`, with `extra` TOML
+    (e.g. `[[faults]]` tables) appended; its path."""
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / (name or f"blob-{source.name}")
-    path.write_text(blob_text(source.read_text()))
+    path.write_text(blob_text(source.read_text()) + extra)
     return path

@@ -164,8 +164,7 @@ def test_faults_while_actions_run_are_recovered_and_the_trace_shows_the_failed_b
     """A socket dropped mid-motion (the arm's 3rd guarded move fails on its first poll),
     a camera that disconnects, a scale that goes silent: each is recovered, the task
     finishes with the tracker true."""
-    deployment = blob_deployment(DEFAULT_DEPLOYMENT, tmp_path)
-    deployment.write_text(deployment.read_text() + FAULTS)
+    deployment = blob_deployment(DEFAULT_DEPLOYMENT, tmp_path, extra=FAULTS)
     summary = run_task(load_deployment(deployment), RunOptions(seed=SEED, objects=OBJECTS, runs_dir=tmp_path / "runs",
                                                               run_id="faults"), lambda line: None)
     assert summary["status"] == "finished: source is empty" and summary["state_matches_truth"] is True

@@ -139,8 +139,7 @@ at = [2]
 
 
 def test_injected_camera_and_arm_faults_are_recovered_and_nothing_is_lost(tmp_path):
-    path = tmp_path / "faulty.toml"
-    path.write_text(blob_deployment(DEFAULT_DEPLOYMENT, tmp_path).read_text() + FAULTS)
+    path = blob_deployment(DEFAULT_DEPLOYMENT, tmp_path, "faulty.toml", extra=FAULTS)
     summary = run_task(load_deployment(path), RunOptions(seed=3, objects=4, runs_dir=tmp_path, run_id="f"),
                        lambda line: None)
     assert summary["status"] == "finished: source is empty"
