@@ -192,7 +192,7 @@ def run_task(deployment: Deployment, options: RunOptions, say: Callable[[str], N
         say(f"pickfirst: Ctrl-C or `pickfirst control {run_dir} stop` stops gracefully (what is held is put back); "
             f"a second Ctrl-C stops at once")
         control.install_signals()
-        reason = _tick_until_done(tree, stats, say, clock, task, _pacer(deployment, cell, clock), control, emit)
+        reason = _tick_until_done(tree, stats, say, clock, task, _pacer(cell, clock), control, emit)
         summary["status"] = reason
     except KeyboardInterrupt:
         summary["status"] = "interrupted"
@@ -201,7 +201,7 @@ def run_task(deployment: Deployment, options: RunOptions, say: Callable[[str], N
         raise
     except ConfigError:
         if tree is None or tree.count == 0:  # bad input found before anything moved: leave no run directory
-            _discard(run_dir, cell, recorder, control)
+            _discard(run_dir, cell, recorder)
         raise
     except BaseException as exc:
         exc.run_dir = str(run_dir)  # type: ignore[attr-defined]  (the CLI says where the run's records are)
@@ -221,10 +221,8 @@ def run_task(deployment: Deployment, options: RunOptions, say: Callable[[str], N
 def _close_run(cell: Cell, recorder, summary: dict[str, Any], run_dir: Path, html) -> None:
     """Close the cell and the trace, write the viewer and the summary, whatever fails."""
     try:
-        cell.close()
+        _close(cell, recorder, summary["status"])
     finally:
-        if recorder is not None:
-            recorder.close(summary["status"])
         try:
             if html and recorder is not None:
                 viewer = _write_viewer(run_dir, html)
@@ -234,6 +232,15 @@ def _close_run(cell: Cell, recorder, summary: dict[str, Any], run_dir: Path, htm
             (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
 
 
+def _close(cell: Cell, recorder, status: str) -> None:
+    """Close the cell, then the trace with its `end` record, whatever fails."""
+    try:
+        cell.close()
+    finally:
+        if recorder is not None:
+            recorder.close(status)
+
+
 def _task_kind(deployment: Deployment, options: RunOptions) -> StowTask | PickTask:
     if options.task == "pick":
         seed = options.seed if options.seed is not None else int(deployment.sections.get("sim", {}).get("seed", 0))
@@ -241,16 +248,13 @@ def _task_kind(deployment: Deployment, options: RunOptions) -> StowTask | PickTa
     return StowTask()
 
 
-def _discard(run_dir: Path, cell: Cell, recorder, control: RunControl) -> None:
+def _discard(run_dir: Path, cell: Cell, recorder) -> None:
     """Close what a run opened and remove its directory (nothing in it is worth keeping)."""
     import shutil
 
-    control.restore_signals()
     try:
-        cell.close()
+        _close(cell, recorder, "error")
     finally:
-        if recorder is not None:
-            recorder.close("error")
         shutil.rmtree(run_dir, ignore_errors=True)
 
 
@@ -292,29 +296,28 @@ STALL_CYCLES = 3  # attempt cycles in a row without a pick attempt or a fault: n
 GIVE_UP_RECOVERIES = 3  # recoveries in a row that failed (each with its backoff): the device is down
 
 
-def _pacer(deployment: Deployment, cell: Cell, clock: Clock) -> Callable[[float], None]:
-    """Waits until the run's clock reads `t`: the wall clock sleeps, the simulator steps."""
-    if deployment.run.clock == "sim" and cell.ground_truth is not None:
-        truth = cell.ground_truth
+def _pacer(cell: Cell, clock: Clock) -> Callable[[float], None]:
+    """Waits until the run's clock reads `t`: the simulator's clock (`_task_clock`) is
+    stepped there, the wall clock slept to."""
+    wait = cell.ground_truth.let_time_pass if _simulated(clock) else time.sleep  # type: ignore[union-attr]
 
-        def step_until(t: float) -> None:
-            behind = t - clock.now()
-            if behind > 0:
-                truth.let_time_pass(behind)
-        return step_until
-
-    def sleep_until(t: float) -> None:
+    def until(t: float) -> None:
         behind = t - clock.now()
         if behind > 0:
-            time.sleep(behind)
-    return sleep_until
+            wait(behind)
+    return until
+
+
+def _simulated(clock: Clock) -> bool:
+    """The run's clock is the simulator's (`_task_clock` reads it from the ground truth)."""
+    return isinstance(clock, SourceClock)
 
 
 def _tick_until_done(tree: py_trees.trees.BehaviourTree, stats: RunStats, say: Callable[[str], None],
                      clock: Clock, task: TaskContext, pace: Callable[[float], None], control: RunControl,
                      emit: Callable[..., None]) -> str:
     idle = 0
-    simulated = isinstance(clock, SourceClock)
+    simulated = _simulated(clock)
     mark: tuple[int, int, int] | None = None  # (cycles, attempts, faults) when the current cycle began
     shown: dict[str, Any] = {}
     next_tick = clock.now()
@@ -419,11 +422,12 @@ def _summarise(cell: Cell, stats: RunStats, wall_start: float, initial: list[str
             out["remaining"] = truth.contents(cell.source())
             if state is not None:
                 actual = {name: sorted(truth.contents(name)) for name in cell.locations}
-                out["state_matches_truth"] = matches_truth(state.snapshot(), actual)
-                out["unidentified"] = sum(items.count(UNKNOWN) for items in state.snapshot().values())
+                snapshot = out["state"]
+                out["state_matches_truth"] = matches_truth(snapshot, actual)
+                out["unidentified"] = sum(items.count(UNKNOWN) for items in snapshot.values())
                 if not out["state_matches_truth"]:  # say where the simulator has things, to see what went wrong
                     out["truth"] = actual
-                    tracked = {item for items in state.snapshot().values() for item in items}
+                    tracked = {item for items in snapshot.values() for item in items}
                     out["lost"] = sorted(tracked - {item for items in actual.values() for item in items})
         except Exception as exc:  # the summary is written even when the simulator is gone
             log.warning("ground truth unavailable for the summary: %s", exc)
