@@ -10,12 +10,11 @@ Both FAIL the attempt, so the next tick starts over from a fresh capture.
 """
 from __future__ import annotations
 
-import numpy as np
 from py_trees.common import Status
 
 from trees.base import TaskBehaviour
 from trees.motion import above
-from trees.tools import carry_over, holding, lower_and_release, stop_holding
+from trees.tools import holding, put_back, stop_holding
 
 
 
@@ -120,11 +119,8 @@ class SinglePick(TaskBehaviour):
         result = self.read("recognition")
         if result is None or not (result.double_pick or self._heavier_than_any(result)):
             return Status.SUCCESS
-        cell, motion = self.task.cell, self.task.motion
-        source = cell.locations[self.source()]
-        centre = np.asarray(source.center, dtype=float)
-        yield from carry_over(cell, centre, motion)
-        yield from lower_and_release(cell, centre, motion)
+        source = self.task.cell.locations[self.source()]
+        yield from put_back(self.task.cell, source.name, self.task.motion)
         self.task.emit("put_back", location=source.name, reason="double pick",
                        measured_kg=result.measured_mass, name=result.name)
         self.feedback_message = (f"double pick ({result.measured_mass * 1000:.0f} g for {result.name or 'unknown'}): "

@@ -14,7 +14,6 @@ that stays down after every try, leaves the failure to the runner.
 """
 from __future__ import annotations
 
-import numpy as np
 import py_trees
 from py_trees.common import Status
 
@@ -23,7 +22,7 @@ from hal.errors import HalError
 from hal.interfaces import Arm, LifecycleState, ParallelGripper, SuctionCup
 from trees.base import TaskBehaviour
 from trees.motion import above
-from trees.tools import carry_over, holding, lower_and_release
+from trees.tools import holding, put_back
 
 BACKOFF_S = (0.05, 0.2, 0.8)  # waits before each reconnect attempt
 
@@ -82,11 +81,8 @@ class RecoverDevice(TaskBehaviour):
         cell, motion = self.task.cell, self.task.motion
         yield arm.start_move_to(above(arm.pose().xyz, motion.safe_z))
         if holding(cell):  # still holding: back where it came from, then start over
-            source = cell.locations[self.source()]
-            centre = np.asarray(source.center, dtype=float)
-            yield from carry_over(cell, centre, motion)
-            yield from lower_and_release(cell, centre, motion)
-            self.task.emit("put_back", location=source.name, reason=f"{self.read('fault').device} fault")
+            yield from put_back(cell, self.source(), motion)
+            self.task.emit("put_back", location=self.source(), reason=f"{self.read('fault').device} fault")
         yield arm.start_home()
 
 

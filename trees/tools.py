@@ -79,6 +79,14 @@ def carry_over(cell: Cell, spot: np.ndarray, motion) -> Routine:
     yield from carry(cell, above(spot, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
 
 
+def put_back(cell: Cell, location: str, motion) -> Routine:
+    """Carry what the tool holds over the middle of `location`, lower it until it touches
+    and let go (a double pick, a fault, the end of a task)."""
+    centre = np.asarray(cell.locations[location].center, dtype=float)
+    yield from carry_over(cell, centre, motion)
+    yield from lower_and_release(cell, centre, motion)
+
+
 def lower_and_release(cell: Cell, spot: np.ndarray, motion, released: Callable[[], None] | None = None) -> Routine:
     """Guarded descent until the held object (or the tool) touches, release, back up;
     returns the guarded move's result. `released()` is called the moment the tool has

@@ -13,14 +13,13 @@ its end. The reason it ends for is `TaskContext.ending`.
 """
 from __future__ import annotations
 
-import numpy as np
 import py_trees
 from py_trees.common import Status
 
 from hal.errors import HalError
 from trees.base import TaskBehaviour
 from trees.motion import above
-from trees.tools import GRIPPER_TOOL, carry_over, holding, lower_and_release, stop_holding
+from trees.tools import GRIPPER_TOOL, holding, put_back, stop_holding
 
 
 class _StopCondition(TaskBehaviour):
@@ -86,18 +85,16 @@ class PutDownHeld(TaskBehaviour):
 
     def _put_down(self):
         cell, motion = self.task.cell, self.task.motion
-        source = cell.locations[self.source()]
-        put_back = holding(cell)
-        if put_back:
-            centre = np.asarray(source.center, dtype=float)
-            yield from carry_over(cell, centre, motion)
-            yield from lower_and_release(cell, centre, motion)
-            self.task.emit("put_back", location=source.name, reason=self.task.ending or "wind down")
+        source = self.source()
+        held = holding(cell)
+        if held:
+            yield from put_back(cell, source, motion)
+            self.task.emit("put_back", location=source, reason=self.task.ending or "wind down")
         elif cell.arm.tool == GRIPPER_TOOL or cell.suction.reading().on:
             yield from stop_holding(cell)
         yield cell.arm.start_move_to(above(cell.arm.pose().xyz, motion.safe_z))
         yield cell.arm.start_home()
-        self.feedback_message = f"put back into {source.name}, arm home" if put_back else "nothing held, arm home"
+        self.feedback_message = f"put back into {source}, arm home" if held else "nothing held, arm home"
         return Status.SUCCESS
 
 
