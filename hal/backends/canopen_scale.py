@@ -5,7 +5,10 @@ TPDO1 0x180+node, 6 bytes: float32 little-endian net weight in grams, a status b
 (bit 0 stable, bit 1 over range, bit 2 under range, bit 3 net, bit 7 sensor error), the
 sequence number of the last command executed. RPDO1 0x200+node, 2 bytes: command (0x01
 tare, 0x02 zero, 0x03 clear tare) and a sequence number, acknowledged in the TPDO.
-NMT start (0x000 [0x01, node]) on configure.
+NMT start (0x000 [0x01, node]) on configure, and again whenever the node's boot-up
+message (0x700+node, [0x00]) shows it rebooted: as an NMT master does (CiA 302), so that a
+load cell that lost power for a moment comes back to operational and its readings resume
+without `recover()`.
 
 A receiver thread keeps the newest TPDO with its (monotonic) arrival time; `reading()`
 returns it only if it is younger than `stale_periods` PDO periods (else DeviceFault:
@@ -31,6 +34,7 @@ TPDO1 = 0x180
 RPDO1 = 0x200
 HEARTBEAT = 0x700
 NMT_START = 0x01
+BOOT_UP = 0x00
 
 STABLE, OVER_RANGE, UNDER_RANGE, NET, SENSOR_ERROR = 0x01, 0x02, 0x04, 0x08, 0x80
 TARE, ZERO, CLEAR_TARE = 0x01, 0x02, 0x03
@@ -87,6 +91,7 @@ class CANopenScale(Scale):
         self._cond = threading.Condition()
         self._latest: tuple[float, WeightPdo | ProtocolError] | None = None
         self._bus_error: HalError | None = None
+        self.restarts = 0  # NMT starts sent because the node booted again (diagnostics, tests)
         self._seq = int(time.monotonic() * 1000) % 255  # a fresh driver does not reuse the last sequence
 
     @classmethod
@@ -118,11 +123,15 @@ class CANopenScale(Scale):
             try:
                 msg = self._bus.recv(timeout=0.05)
             except (can.CanError, OSError, ValueError) as exc:
-                with self._cond:
-                    self._bus_error = DeviceDisconnected(self.name, "receive", f"CAN receive failed: {exc}")
-                    self._cond.notify_all()
+                self._fail_bus(DeviceDisconnected(self.name, "receive", f"CAN receive failed: {exc}"))
                 return
-            if msg is None or msg.is_extended_id or msg.arbitration_id != tpdo or msg.is_remote_frame:
+            if msg is None or msg.is_extended_id or msg.is_remote_frame:
+                continue
+            if self._is_boot_up(msg):
+                if not self._restart_node():
+                    return
+                continue
+            if msg.arbitration_id != tpdo:
                 continue
             try:
                 value: WeightPdo | ProtocolError = parse_tpdo(msg.data, self.name, "reading")
@@ -131,6 +140,25 @@ class CANopenScale(Scale):
             with self._cond:
                 self._latest = (time.monotonic(), value)
                 self._cond.notify_all()
+
+    def _is_boot_up(self, msg) -> bool:
+        return msg.arbitration_id == HEARTBEAT + self.node_id and bytes(msg.data) == bytes([BOOT_UP])
+
+    def _restart_node(self) -> bool:
+        """The node rebooted and waits pre-operational: start it again (NMT start), as the
+        NMT master does on a boot-up. False (bus error recorded) if the bus refused the frame."""
+        self.restarts += 1
+        try:
+            self._send("restart", NMT, bytes([NMT_START, self.node_id]))
+        except DeviceDisconnected as exc:
+            self._fail_bus(exc)
+            return False
+        return True
+
+    def _fail_bus(self, error: HalError) -> None:
+        with self._cond:
+            self._bus_error = error
+            self._cond.notify_all()
 
     def _wait_for(self, operation: str, accept, what: str) -> WeightPdo:
         deadline = time.monotonic() + self.timeout
@@ -188,6 +216,8 @@ class CANopenScale(Scale):
             latest = self._latest
         if latest is None:
             raise DeviceTimeout(self.name, "reading", "no TPDO received yet")
+        if time.monotonic() - latest[0] > self.max_age:
+            latest = self._fresh(latest)
         t, value = latest
         check_fresh(self.name, "reading", t, time.monotonic(), self.max_age)
         if isinstance(value, ProtocolError):
@@ -199,6 +229,18 @@ class CANopenScale(Scale):
         if value.status & UNDER_RANGE:
             raise DeviceFault(self.name, "reading", "load cell under range")
         return ScaleReading(value.grams, value.stable, t)
+
+    def _fresh(self, latest: tuple[float, WeightPdo | ProtocolError]) -> tuple[float, WeightPdo | ProtocolError]:
+        """A reading gone stale gets up to `timeout` for the next TPDO: a frame or two missed
+        (a loaded bus, a busy host) is not a fault; a node silent that long is (stale)."""
+        deadline = time.monotonic() + self.timeout
+        with self._cond:
+            while self._latest is latest or self._latest is None:
+                left = deadline - time.monotonic()
+                if left <= 0 or self._bus_error is not None:
+                    break
+                self._cond.wait(left)
+            return self._latest if self._latest is not None else latest
 
     def _command(self, operation: str, command: int) -> None:
         self._seq = (self._seq + 1) % 256 or 1

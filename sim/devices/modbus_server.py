@@ -7,9 +7,10 @@ one. Subclasses cut requests out of the byte stream (`take_request`) and answer 
 (`respond`). `Faults` injects what real links do: delay, garbage before an answer, a
 corrupted answer (bad CRC), silence, a disconnect after a request arrived.
 
-`ModbusRtuSlave` is the RTU framing (CRC-16/MODBUS) and FC03/FC04/FC16 over a register
-map that subclasses provide. Like a real slave it stays silent on a bad CRC or a frame
-for another address. This module is independent of `hal` (the dependency rule): the
+`ModbusRtuSlave` is the RTU framing (CRC-16/MODBUS) and FC03/FC04/FC16/FC23 over a
+register map that subclasses provide. Like a real slave it stays silent on a bad CRC or a
+frame for another address, and answers exception 01 (illegal function) for a function
+code it does not implement. This module is independent of `hal` (the dependency rule): the
 emulators reimplement the wire format rather than share the drivers' code, so a test of
 one against the other checks both.
 """
@@ -20,6 +21,7 @@ import socket
 import struct
 import threading
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 log = logging.getLogger(__name__)
@@ -70,6 +72,8 @@ class Faults:
 
 class SerialLinkServer:
     """A byte-stream device on 127.0.0.1:<ephemeral port>, for pyserial's socket:// URLs."""
+
+    QUIET_S = 0.1  # how long the line must stay quiet before `take_quiet_request` is asked
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
         self.host = host
@@ -151,29 +155,36 @@ class SerialLinkServer:
 
     def _serve(self, conn: socket.socket) -> None:
         buf = bytearray()
-        conn.settimeout(0.1)
         try:
             while self._running.is_set():
+                conn.settimeout(self.QUIET_S if buf else 0.1)
                 try:
                     chunk = conn.recv(4096)
                 except (TimeoutError, socket.timeout):
+                    if buf and not self._take_all(conn, [self.take_quiet_request(buf)]):
+                        return
                     continue
                 if not chunk:
                     return
                 buf.extend(chunk)
-                while True:
-                    request = self.take_request(buf)
-                    if request is None:
-                        break
-                    self.requests.append(request)
-                    if len(self.requests) > 10000:
-                        del self.requests[:5000]
-                    if not self._answer(conn, request):
-                        return
+                if not self._take_all(conn, iter(lambda: self.take_request(buf), None)):
+                    return
         except OSError:
             return
         finally:
             conn.close()
+
+    def _take_all(self, conn: socket.socket, requests: Iterable[bytes | None]) -> bool:
+        """Record and answer each request; False once the connection is gone."""
+        for request in requests:
+            if request is None:
+                continue
+            self.requests.append(request)
+            if len(self.requests) > 10000:
+                del self.requests[:5000]
+            if not self._answer(conn, request):
+                return False
+        return True
 
     def _answer(self, conn: socket.socket, request: bytes) -> bool:
         f = self.faults
@@ -201,6 +212,11 @@ class SerialLinkServer:
         """Remove one complete request from the front of `buf`, or None if none yet."""
         raise NotImplementedError
 
+    def take_quiet_request(self, buf: bytearray) -> bytes | None:
+        """Called when bytes have waited `QUIET_S` with no more coming: what a device makes
+        of a line that went quiet (None: keep waiting for the rest, as a line protocol does)."""
+        return None
+
     def respond(self, request: bytes) -> bytes | None:
         """The answer to `request` (None: stay silent). Called with the state lock held."""
         raise NotImplementedError
@@ -210,6 +226,20 @@ class SerialLinkServer:
 
 
 # ------------------------------------------------------------------------ Modbus RTU
+
+ILLEGAL_FUNCTION, ILLEGAL_DATA_ADDRESS, ILLEGAL_DATA_VALUE = 0x01, 0x02, 0x03
+
+READ_HOLDING, READ_INPUT, WRITE_MULTIPLE, READ_WRITE_MULTIPLE = 0x03, 0x04, 0x10, 0x17
+
+# Request lengths of the public function codes (Modbus Application Protocol V1.1b3,
+# section 6), so that a frame is cut as soon as it is in, whether the slave implements
+# the function or not: a fixed length, or the offset of the byte count N (the request is
+# then offset + 1 + N data bytes + 2 CRC bytes long).
+_FIXED_LENGTH = {0x01: 8, 0x02: 8, 0x03: 8, 0x04: 8, 0x05: 8, 0x06: 8, 0x07: 4, 0x08: 8, 0x0B: 4,
+                 0x0C: 4, 0x11: 4, 0x16: 10, 0x18: 6, 0x2B: 7}
+_COUNTED_LENGTH = {0x0F: 6, 0x10: 6, 0x14: 2, 0x15: 2, 0x17: 10}  # offset of the byte count
+
+MIN_FRAME = 4  # address, function, CRC: anything shorter is noise on the line
 
 
 def crc16(data: bytes) -> int:
@@ -226,63 +256,125 @@ def with_crc(body: bytes) -> bytes:
     return bytes(body) + struct.pack("<H", crc16(body))
 
 
+def crc_ok(frame: bytes) -> bool:
+    return len(frame) >= MIN_FRAME and crc16(frame[:-2]) == struct.unpack("<H", frame[-2:])[0]
+
+
+def request_length(buf: bytes) -> int | None:
+    """Length of the RTU request at the front of `buf`, from its function code; None while
+    the bytes that tell it are not in yet, or for a function code whose framing is not
+    public (such a frame ends where the line goes quiet, as every RTU frame does)."""
+    if len(buf) < 2:
+        return None
+    function = buf[1]
+    if function in _FIXED_LENGTH:
+        return _FIXED_LENGTH[function]
+    offset = _COUNTED_LENGTH.get(function)
+    if offset is None or len(buf) <= offset:
+        return None
+    return offset + 1 + buf[offset] + 2
+
+
 class ModbusRtuSlave(SerialLinkServer):
-    """An RTU slave answering FC03/FC04 (read) and FC16 (write multiple) on its register map."""
+    """An RTU slave answering FC03/FC04 (read), FC16 (write multiple) and FC23 (read/write
+    multiple) on the register map its subclass provides, as the Modbus Application Protocol
+    says a server does: an exception 01 (illegal function) for any function code it does not
+    implement, 03 (illegal data value) for a quantity out of range or a byte count that does
+    not match, checked before 02 (illegal data address) for registers it does not have.
+
+    Frames are cut by the function code's length, or where the line goes quiet (the RTU
+    t3.5 silence; `QUIET_S` over TCP) for function codes of unknown length and for partial
+    frames, which then fail their CRC and are dropped, as a slave resynchronises on a gap.
+    Subclasses narrow `FUNCTIONS` to what their device implements.
+    """
+
+    FUNCTIONS: frozenset[int] = frozenset({READ_HOLDING, READ_INPUT, WRITE_MULTIPLE, READ_WRITE_MULTIPLE})
+    QUIET_S = 0.05  # a serial line's 3.5-character gap, as long as a loaded test machine needs
 
     def __init__(self, slave: int = 9, host: str = "127.0.0.1", port: int = 0) -> None:
         super().__init__(host, port)
         self.slave = slave
 
+    # -- framing ----------------------------------------------------------------------
     def take_request(self, buf: bytearray) -> bytes | None:
-        if len(buf) < 2:
-            return None
-        function = buf[1]
-        if function in (0x03, 0x04, 0x06):
-            n = 8
-        elif function == 0x10:
-            if len(buf) < 7:
-                return None
-            n = 9 + buf[6]
-        else:  # unknown framing: a real slave waits for the line to go quiet and drops it
-            buf.clear()
-            return None
-        if len(buf) < n:
+        n = request_length(buf)
+        if n is None or len(buf) < n:
             return None
         frame = bytes(buf[:n])
         del buf[:n]
         return frame
 
+    def take_quiet_request(self, buf: bytearray) -> bytes | None:
+        """The line went quiet: what is in the buffer is one frame (too short: noise)."""
+        frame = bytes(buf)
+        buf.clear()
+        return frame if len(frame) >= MIN_FRAME else None
+
+    # -- answers ----------------------------------------------------------------------
     def respond(self, request: bytes) -> bytes | None:
-        if request[0] != self.slave or crc16(request[:-2]) != struct.unpack("<H", request[-2:])[0]:
-            return None  # not for us, or damaged: RTU slaves stay silent
+        if not crc_ok(request) or request[0] != self.slave:
+            return None  # damaged, or not for us: RTU slaves stay silent
         function = request[1]
-        if function in (0x03, 0x04):
-            address, count = struct.unpack(">HH", request[2:6])
-            values = self.read_registers(function, address, count)
-            if isinstance(values, int):
-                return self.exception(function, values)
-            data = b"".join(struct.pack(">H", v & 0xFFFF) for v in values)
-            return with_crc(bytes([self.slave, function, len(data)]) + data)
-        if function == 0x10:
-            address, count, nbytes = struct.unpack(">HHB", request[2:7])
-            if nbytes != 2 * count:
-                return self.exception(function, 0x03)
-            values = [int.from_bytes(request[7 + 2 * i: 9 + 2 * i], "big") for i in range(count)]
-            code = self.write_registers(address, values)
-            if code:
-                return self.exception(function, code)
-            return with_crc(request[:6])
-        return self.exception(function, 0x01)
+        if function not in self.FUNCTIONS:
+            return self.exception(function, ILLEGAL_FUNCTION)
+        if request_length(request) != len(request):
+            return None  # frames run together or cut short: no request a slave could parse
+        handler = {READ_HOLDING: self._read, READ_INPUT: self._read, WRITE_MULTIPLE: self._write,
+                   READ_WRITE_MULTIPLE: self._read_write}[function]
+        return handler(request)
+
+    def _read(self, request: bytes) -> bytes:
+        """FC03 / FC04: quantity 1..125 (else 03), then the registers (or the map's refusal)."""
+        function = request[1]
+        address, count = struct.unpack(">HH", request[2:6])
+        if not 1 <= count <= 0x7D:
+            return self.exception(function, ILLEGAL_DATA_VALUE)
+        return self._registers_answer(function, function, address, count)
+
+    def _write(self, request: bytes) -> bytes:
+        """FC16: quantity 1..123 and byte count = 2 x quantity (else 03); the echo of the header."""
+        address, count, nbytes = struct.unpack(">HHB", request[2:7])
+        if not 1 <= count <= 0x7B or nbytes != 2 * count:
+            return self.exception(WRITE_MULTIPLE, ILLEGAL_DATA_VALUE)
+        code = self.write_registers(address, bytes_to_regs(request[7:7 + nbytes]))
+        if code:
+            return self.exception(WRITE_MULTIPLE, code)
+        return with_crc(request[:6])
+
+    def _read_write(self, request: bytes) -> bytes:
+        """FC23: the write is done before the read (the specification's order); both ranges
+        are checked first, so a refused request changes nothing."""
+        read_address, read_count, write_address, write_count, nbytes = struct.unpack(">HHHHB", request[2:11])
+        if not 1 <= read_count <= 0x7D or not 1 <= write_count <= 0x79 or nbytes != 2 * write_count:
+            return self.exception(READ_WRITE_MULTIPLE, ILLEGAL_DATA_VALUE)
+        if not self.readable(READ_WRITE_MULTIPLE, read_address, read_count):
+            return self.exception(READ_WRITE_MULTIPLE, ILLEGAL_DATA_ADDRESS)
+        code = self.write_registers(write_address, bytes_to_regs(request[11:11 + nbytes]))
+        if code:
+            return self.exception(READ_WRITE_MULTIPLE, code)
+        return self._registers_answer(READ_WRITE_MULTIPLE, READ_WRITE_MULTIPLE, read_address, read_count)
+
+    def _registers_answer(self, function: int, map_function: int, address: int, count: int) -> bytes:
+        values = self.read_registers(map_function, address, count)
+        if isinstance(values, int):
+            return self.exception(function, values)
+        data = regs_to_bytes(values)
+        return with_crc(bytes([self.slave, function, len(data)]) + data)
 
     def exception(self, function: int, code: int) -> bytes:
-        return with_crc(bytes([self.slave, function | 0x80, code]))
+        """An exception response: the function code with its high bit set, the code, the CRC."""
+        return with_crc(bytes([self.slave, (function | 0x80) & 0xFF, code]))
 
     # register map, for subclasses: return an exception code (int) to refuse
+    def readable(self, function: int, address: int, count: int) -> bool:
+        """Whether a read of `count` registers at `address` would be served (FC23 asks first)."""
+        return not isinstance(self.read_registers(function, address, count), int)
+
     def read_registers(self, function: int, address: int, count: int) -> list[int] | int:
-        return 0x02
+        return ILLEGAL_DATA_ADDRESS
 
     def write_registers(self, address: int, values: list[int]) -> int | None:
-        return 0x02
+        return ILLEGAL_DATA_ADDRESS
 
 
 def regs_to_bytes(values: list[int]) -> bytes:
@@ -295,9 +387,12 @@ def bytes_to_regs(data: bytes) -> list[int]:
 
 class RobotiqRegisterSlave(ModbusRtuSlave):
     """Robotiq's register map, shared by the 2F grippers and the EPick: 8 output registers
-    written from 1000 (FC16), 8 input registers read from 2000 (FC03/FC04), and FC03 reads
-    the outputs back. Subclasses act on writes and say their status in `status_bytes()`."""
+    written from 1000 (FC16, FC23), 8 input registers read from 2000 (FC03/FC04/FC23), and
+    FC03 / FC23 read the outputs back. The function codes are those of the manuals' section
+    4.7 (FC03, FC04, FC16, FC23); any other gets exception 01. Subclasses act on writes and
+    say their status in `status_bytes()`."""
 
+    FUNCTIONS = frozenset({READ_HOLDING, READ_INPUT, WRITE_MULTIPLE, READ_WRITE_MULTIPLE})
     OUTPUT_BASE = 1000
     INPUT_BASE = 2000
     N_REGISTERS = 8  # 16 bytes each way
@@ -322,11 +417,21 @@ class RobotiqRegisterSlave(ModbusRtuSlave):
         start = address - self.OUTPUT_BASE
         return start if 0 <= start and start + count <= self.N_REGISTERS else None
 
+    def _in_inputs(self, address: int, count: int) -> bool:
+        return self.INPUT_BASE <= address and address + count <= self.INPUT_BASE + self.N_REGISTERS
+
+    def _outputs_readable(self, function: int, address: int, count: int) -> bool:
+        return function in (READ_HOLDING, READ_WRITE_MULTIPLE) and self.output_start(address, count) is not None
+
+    def readable(self, function: int, address: int, count: int) -> bool:
+        """Decided from the addresses alone: asking must not tick the device's state."""
+        return self._in_inputs(address, count) or self._outputs_readable(function, address, count)
+
     def read_registers(self, function: int, address: int, count: int) -> list[int] | int:
-        if self.INPUT_BASE <= address and address + count <= self.INPUT_BASE + self.N_REGISTERS:
+        if self._in_inputs(address, count):
             regs = bytes_to_regs(self.status_bytes())
             return regs[address - self.INPUT_BASE: address - self.INPUT_BASE + count]
-        if function == 0x03 and self.output_start(address, count) is not None:
+        if self._outputs_readable(function, address, count):
             regs = bytes_to_regs(bytes(self.output))
             return regs[address - self.OUTPUT_BASE: address - self.OUTPUT_BASE + count]
-        return 0x02  # illegal data address
+        return ILLEGAL_DATA_ADDRESS

@@ -2,9 +2,18 @@
 
 Commands (MT-SICS reference manual): S (stable weight, waits up to `stable_timeout`),
 SI (immediate), Z / ZI (zero), T / TI (tare), TAC (clear tare), TA (query tare),
-@ (reset: tare cleared, answers 'I4 A "<serial>"'), I4 (serial number). Unknown
-commands get "ES". Weights as "S S" / "S D", the value right-aligned in 10 characters,
-then the unit (g). Over `capacity_g` the answer is "S +", below -`underload_g` "S -".
+@ (reset: tare cleared, answers 'I4 A "<serial>"'), I4 (serial number). Weights as
+"S S" / "S D", the value right-aligned in 10 characters, then the unit (g). Over
+`capacity_g` the answer is "S +", below -`underload_g` "S -".
+
+As strict as the balance (the reference manual's "Command formats": upper case, each
+command closed by CR LF): a command is executed only once CR LF closes it, and only in
+exactly the form the manual defines. Anything else, an unknown name, a parameter a
+command does not take ("S I", "SI 1"), lower case, a stray space, a CR or LF inside the
+line, is a syntax error: "ES". A lone LF does not close a command: it stays part of the
+line, which the CR LF that eventually comes then closes as one malformed command, "ES"
+(so "S<LF>" alone gets no answer at all). A byte that is not 7-bit ASCII stands for a
+character garbled on the line (parity, baud rate): "ET".
 
 Faults beyond the link's (`faults.inject(...)`, see `sim.devices.modbus_server.Faults`):
 "busy" (next weight/zero/tare answer "<id> I"), "error" (next answer "EL"),
@@ -18,6 +27,19 @@ import time
 from typing import Protocol
 
 from sim.devices.modbus_server import SerialLinkServer
+
+CRLF = b"\r\n"
+MAX_LINE = 1024
+# The commands this balance implements, each in the one form it accepts (no parameters).
+COMMANDS = frozenset({"S", "SI", "Z", "ZI", "T", "TI", "TA", "TAC", "@", "I4"})
+
+
+def command_of(request: bytes) -> str | None:
+    """The command of a request line, if it is one in the manual's form; None: a syntax error.
+
+    Raises UnicodeDecodeError for a byte that is not 7-bit ASCII (a transmission error)."""
+    text = request.removesuffix(CRLF).decode("ascii")
+    return text if text in COMMANDS else None
 
 
 class ScaleModel(Protocol):
@@ -52,13 +74,15 @@ class MTSICSEmulator(SerialLinkServer):
 
     # -- framing ----------------------------------------------------------------------
     def take_request(self, buf: bytearray) -> bytes | None:
-        i = buf.find(b"\n")
+        """One line closed by CR LF, the only terminator the balance knows; a lone LF or CR
+        is kept as a character of the line (and makes it a syntax error)."""
+        i = buf.find(CRLF)
         if i < 0:
-            if len(buf) > 1024:
-                buf.clear()
+            if len(buf) > MAX_LINE:
+                buf.clear()  # the balance's input buffer overflows: what it held is lost
             return None
-        line = bytes(buf[: i + 1])
-        del buf[: i + 1]
+        line = bytes(buf[: i + 2])
+        del buf[: i + 2]
         return line
 
     def corrupt(self, response: bytes) -> bytes:
@@ -88,13 +112,14 @@ class MTSICSEmulator(SerialLinkServer):
 
     def respond(self, request: bytes) -> bytes | None:
         try:
-            cmd = request.decode("ascii").strip("\r\n")
+            name = command_of(request)
         except UnicodeDecodeError:
             return self._line("ET")
+        if name is None:
+            return self._line("ES")
         f = self.faults
         if f.take("error"):
             return self._line("EL")
-        name = cmd.split(" ")[0] if cmd else ""
         if name in ("S", "SI"):
             if f.take("busy"):
                 return self._line("S I")
@@ -133,7 +158,7 @@ class MTSICSEmulator(SerialLinkServer):
                 return self._line(f"{name} -")
             self.tare_g = tare
             return self._line(name + " " + self._weight("S" if stable or name == "T" else "D", tare))
-        if name == "TA" and cmd == "TA":
+        if name == "TA":
             return self._line("TA A " + f"{self.tare_g:>10.{self.decimals}f} g")
         if name == "TAC":
             self.tare_g = 0.0

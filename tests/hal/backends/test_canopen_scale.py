@@ -141,6 +141,18 @@ def test_a_stale_reading_is_a_device_fault(emulator, scale):
     assert scale.reading().grams == pytest.approx(500.0)
 
 
+def test_a_few_missed_tpdos_are_waited_for_not_a_fault(emulator, scale):
+    # 40 periods missed (0.4 s): past the 0.2 s staleness limit, within the 1 s timeout
+    assert scale.reading().grams == pytest.approx(500.0)
+    emulator.faults.inject("stale", 40)
+    time.sleep(0.3)
+    started = time.monotonic()
+    r = scale.reading()  # waits for the next TPDO instead of failing
+    assert r.grams == pytest.approx(500.0) and time.monotonic() - r.timestamp < 0.2
+    assert time.monotonic() - started < 1.0
+    assert scale.state is LifecycleState.ACTIVE
+
+
 def test_a_garbled_tpdo_is_a_protocol_error(emulator, scale):
     emulator.faults.inject("garbage", 1000)
     wait_frame(scale, lambda v: isinstance(v, ProtocolError))
@@ -187,3 +199,26 @@ def test_from_config(channel):
         "bin_scale", {"interface": "virtual", "channel": channel, "node_id": 12, "period": 0.05},
         BackendContext(locations={}, safety=SafetyEnvelope()))
     assert isinstance(s, CANopenScale) and s.node_id == 12 and s.max_age == pytest.approx(0.25)
+
+
+def test_a_rebooted_node_is_started_again_and_readings_resume_without_recover(emulator, sniffer, scale):
+    assert scale.reading().grams == pytest.approx(500.0)
+    frames(sniffer, 0.05)  # what was on the bus before
+    rebooted = time.monotonic()
+    emulator.reboot()
+    seen = frames(sniffer, 0.3)  # longer than the 0.2 s after which a reading is stale
+    boot = seen.index((0x705, H("00")))  # boot-up of node 5
+    start = seen.index((0x000, H("01 05")), boot)  # the driver's NMT start, after it
+    assert not [d for i, d in seen[boot:start] if i == 0x185]  # pre-operational until started
+    assert [d for i, d in seen[start:] if i == 0x185][-1] == struct.pack("<fBB", 500.0, 0x01, 0)
+    r = scale.reading()  # fresh, not stale: no recover() needed
+    assert r.grams == pytest.approx(500.0) and r.timestamp > rebooted + 0.2
+    assert scale.state is LifecycleState.ACTIVE and scale.restarts == 1
+
+
+def test_another_nodes_boot_up_or_a_heartbeat_is_not_a_reboot(emulator, sniffer, scale):
+    frames(sniffer, 0.05)  # the NMT start of configure
+    sniffer.send(can.Message(arbitration_id=0x706, data=H("00"), is_extended_id=False))  # node 6 boots
+    sniffer.send(can.Message(arbitration_id=0x705, data=H("05"), is_extended_id=False))  # node 5 operational
+    assert not [d for i, d in frames(sniffer, 0.1) if i == 0x000]
+    assert scale.restarts == 0

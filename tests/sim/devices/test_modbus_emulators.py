@@ -169,3 +169,92 @@ def test_the_emulators_take_any_bytes(data):
                 break
             em.respond(req)
         em.respond(with_crc(data[:6].ljust(6, b"\x00")))
+
+
+# -- as strict as the devices: function codes, quantities, addresses (issue #15) ------------------
+
+
+@pytest.fixture(params=["2F", "EPick"])
+def slave(request):
+    """Each Robotiq register slave on a raw line, in reset (nothing activated)."""
+    em = RobotiqGripperEmulator() if request.param == "2F" else EPickEmulator(activation_s=0.0)
+    em.start()
+    line = Line(em.url)
+    yield em, line
+    line.close()
+    em.stop()
+
+
+@pytest.mark.parametrize("request_hex, answer_hex", [
+    ("09 01 00 00 00 01", "09 81 01 00 52"),  # FC01 read coils
+    ("09 02 00 00 00 01", "09 82 01 00 A2"),  # FC02 read discrete inputs
+    ("09 05 00 00 FF 00", "09 85 01 02 92"),  # FC05 write single coil
+    ("09 06 03 E8 00 01", "09 86 01 02 62"),  # FC06 write single register: not in the manual's 4.7
+    ("09 0F 00 00 00 08 01 FF", "09 8F 01 04 32"),  # FC15 write multiple coils
+    ("09 08 00 00 12 34", "09 88 01 06 02"),  # FC08 diagnostics
+    ("09 2B 0E 01 00", "09 AB 01 1F 32"),  # FC43/14 read device identification
+])
+def test_unimplemented_function_codes_get_exception_01_with_its_crc(slave, request_hex, answer_hex):
+    em, line = slave
+    assert line.ask(with_crc(H(request_hex)), 5) == H(answer_hex)
+    assert line.ask("09 04 07 D0 00 01 30 0F", 7)[:3] == H("09 04 02")  # and the next request is served
+
+
+def test_a_function_code_of_unknown_length_is_answered_once_the_line_is_quiet(slave):
+    em, line = slave
+    t0 = time.monotonic()
+    assert line.ask(with_crc(H("09 41 12 34 56")), 5) == H("09 C1 01 31 92")  # user-defined FC65
+    assert time.monotonic() - t0 >= em.QUIET_S * 0.9  # the frame ended at the gap, not before
+    assert line.ask("09 04 07 D0 00 01 30 0F", 7)[:3] == H("09 04 02")
+
+
+def test_a_partial_frame_is_dropped_at_the_gap_and_the_line_resynchronises(slave):
+    em, line = slave
+    assert line.silent("09 04 07", wait=3 * em.QUIET_S)  # 3 bytes, then nothing: noise
+    assert line.silent("09 10 03 E8 00 03 06 01", wait=3 * em.QUIET_S)  # a write cut short: CRC fails
+    assert line.ask("09 04 07 D0 00 01 30 0F", 7)[:3] == H("09 04 02")
+    assert em.output[0] == 0  # the cut write changed nothing
+
+
+def test_fc23_the_manuals_read_write_example(gripper):
+    em, line = gripper
+    # 2F-85 manual 4.7.4: write 0x00E6, 0x3CC8 to 1001-1002, read 2000-2001 (the CRC is the manual's)
+    answer = line.ask("09 17 07 D0 00 02 03 E9 00 02 04 00 E6 3C C8 2D 0C", 9)
+    assert answer == H("09 17 04 00 00 00 E6 F1 6D")  # written first: gPR echoes 0xE6 in the same answer
+    assert line.ask(with_crc(H("09 03 03 E8 00 03")), 11) == H("09 03 06 00 00 00 E6 3C C8 B7 D4")
+
+
+def test_fc23_refused_changes_nothing(gripper):
+    em, line = gripper
+    bad_read = with_crc(H("09 17 00 00 00 02 03 E9 00 02 04 00 E6 3C C8"))  # read from 0: no such register
+    assert line.ask(bad_read, 5) == H("09 97 02 4E 33")
+    bad_write = with_crc(H("09 17 07 D0 00 02 07 D0 00 02 04 00 E6 3C C8"))  # write to the inputs
+    assert line.ask(bad_write, 5) == H("09 97 02 4E 33")
+    bad_count = with_crc(H("09 17 07 D0 00 02 03 E9 00 02 02 00 E6"))  # byte count 2 for 2 registers
+    assert line.ask(bad_count, 5) == H("09 97 03 8F F3")
+    assert em.output == bytearray(16)
+
+
+@pytest.mark.parametrize("request_hex, answer_hex", [
+    ("09 03 07 D0 00 00", "09 83 03 80 F3"),  # quantity 0
+    ("09 04 07 D0 00 00", "09 84 03 82 C3"),
+    ("09 04 07 D0 00 7E", "09 84 03 82 C3"),  # 126 > 125: a value error before the address error
+    ("09 04 07 D7 00 02", "09 84 02 43 03"),  # 2007-2008: past the last input register
+    ("09 04 03 E8 00 01", "09 84 02 43 03"),  # FC04 has no output registers
+    ("09 10 03 E8 00 00 00", "09 90 03 8D C3"),  # FC16 quantity 0
+    ("09 10 03 E8 00 02 02 00 01", "09 90 03 8D C3"),  # byte count 2 for 2 registers
+    ("09 10 07 D0 00 01 02 00 01", "09 90 02 4C 03"),  # writing the inputs
+    ("09 10 03 EF 00 02 04 00 01 00 00", "09 90 02 4C 03"),  # 1007-1008: past the last output register
+])
+def test_quantities_then_addresses_as_the_specification_orders_them(slave, request_hex, answer_hex):
+    em, line = slave
+    assert line.ask(with_crc(H(request_hex)), 5) == H(answer_hex)
+    assert em.output == bytearray(16)
+
+
+@pytest.mark.parametrize("request_hex, n", [("09 04 07 D0 00 08", 21), ("09 03 07 D0 00 08", 21),
+                                            ("09 03 03 E8 00 08", 21), ("09 04 07 D7 00 01", 7)])
+def test_every_register_the_devices_have_is_served(slave, request_hex, n):
+    em, line = slave
+    answer = line.ask(with_crc(H(request_hex)), n)
+    assert len(answer) == n and answer[1] == H(request_hex)[1] and answer[2] == n - 5
