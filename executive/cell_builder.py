@@ -22,6 +22,7 @@ def build_cell(deployment: Deployment, overrides: dict[str, Any] | None = None) 
         safety=deployment.safety,
         sections=deployment.sections,
         overrides=dict(overrides or {}),
+        tools=deployment.tools,
     )
     try:
         option_overrides = _run_section_hooks(deployment, context)
@@ -29,11 +30,21 @@ def build_cell(deployment: Deployment, overrides: dict[str, Any] | None = None) 
         for name, dev in deployment.devices.items():
             cls = registry.lookup(dev.role, dev.backend)
             devices[name] = cls.from_config(name, {**dev.options, **option_overrides.get(name, {})}, context)
+            if dev.role == "arm" and deployment.tools:
+                _declare_tools(deployment, devices[name])
     except BaseException:
         context.close_shared()  # stop any emulator already started
         raise
     station = RecognitionStationInfo(deployment.present_point, deployment.recognition_cameras)
     return Cell(devices, deployment.locations, station, context)
+
+
+def _declare_tools(deployment: Deployment, arm) -> None:
+    """Give the arm the deployment's tools; a backend that cannot carry one says so as a config error."""
+    try:
+        arm.declare_tools(deployment.tools)
+    except ValueError as exc:
+        raise ConfigError(deployment.path, "tools", str(exc)) from exc
 
 
 def _run_section_hooks(deployment: Deployment, context: BackendContext) -> dict[str, dict[str, Any]]:

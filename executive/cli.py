@@ -1,7 +1,7 @@
 """`pickfirst`: the command line.
 
     pickfirst run [--deployment FILE] [--seed N] [--objects N] [--budget SECONDS]
-    pickfirst control RUN_DIR pause|resume|stop
+    pickfirst control RUN_DIR pause|resume|stop|ack
 
 A bad deployment ends with one line naming the file, the key and what was expected,
 and exit status 2; nothing is started. A device that fails to start ends with one

@@ -23,12 +23,13 @@ from hal.registry import REQUIRED, LocationInfo, Option
 from hal.faults import ERRORS as FAULT_ERRORS
 from hal.faults import FaultSpec
 from hal.safety import SafetyEnvelope, WorkspaceBox
-from trees.context import PolicySettings
+from hal.types import Pose, ToolSpec
+from trees.context import MotionSettings, PolicySettings
 
 DEFAULT_DEPLOYMENT = Path(__file__).resolve().parents[1] / "deployments" / "sim.toml"
 
 TOP_LEVEL = {"deployment", "run", "safety", "locations", "recognition", "devices", "planner", "perception", "faults",
-             "policy"}
+             "policy", "tools", "motion"}
 
 
 class ConfigError(Exception):
@@ -111,6 +112,8 @@ class Deployment:
     faults: tuple[FaultSpec, ...] = ()  # injected device faults, to rehearse recovery
     raw: dict[str, Any] = field(default_factory=dict)
     policy: PolicySettings = field(default_factory=PolicySettings)  # [policy]: the tree's thresholds
+    motion: MotionSettings = field(default_factory=MotionSettings)  # [motion]: heights, stand-offs, speeds
+    tools: tuple[ToolSpec, ...] = ()  # [tools.NAME]: the arm's tools, the first active after configure
 
 
 # -- small validators ----------------------------------------------------------------
@@ -270,6 +273,8 @@ def parse_deployment(raw: dict[str, Any], path: Path) -> Deployment:
 
     planner = _settings(r, raw, "planner", PlannerConfig)
     policy = _settings(r, raw, "policy", PolicySettings)
+    motion = _settings(r, raw, "motion", MotionSettings)
+    tools = _tools(r, raw, devices)
     perception = _recognition_model(r, _settings(r, raw, "perception", PerceptionConfig))
 
     sections = {}
@@ -280,7 +285,7 @@ def parse_deployment(raw: dict[str, Any], path: Path) -> Deployment:
 
     faults = _faults(r, raw, devices)
     return Deployment(path, name, description, run, safety, locations, present_point, tuple(rec_cams), devices,
-                      planner, perception, sections, faults, raw, policy)
+                      planner, perception, sections, faults, raw, policy, motion, tools)
 
 
 #: The model `recognizer = "two-stage"` uses when the deployment names none (docs/recognition-nets.md).
@@ -336,7 +341,7 @@ def _faults(r: _Reader, raw: dict, devices: dict[str, DeviceConfig]) -> tuple[Fa
 def _settings(r: _Reader, raw: dict, section: str, cls: type) -> Any:
     """An optional section of positive numbers and switches, one key per field of `cls` (with its default)."""
     table = r.table(raw, section, "", required=False)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("from_device")}
     r.no_extra(table, set(fields), section)
     values = {}
     for name, f in fields.items():
@@ -394,13 +399,29 @@ def _expect_device(r: _Reader, devices: dict[str, DeviceConfig], name: str, role
 
 def _safety(r: _Reader, raw: dict) -> SafetyEnvelope:
     s = r.table(raw, "safety", "")
-    r.no_extra(s, {"max_speed", "max_acceleration", "workspace"}, "safety")
-    boxes = []
-    ws = r.get(s, "workspace", "safety", list)
-    if not ws:
+    r.no_extra(s, {"max_speed", "max_acceleration", "max_tilt_deg", "workspace", "keep_out", "protective_stop"},
+               "safety")
+    boxes = _boxes(r, r.get(s, "workspace", "safety", list), "safety.workspace")
+    if not boxes:
         raise r.fail("safety.workspace", "expected at least one [[safety.workspace]] box")
-    for i, box in enumerate(ws):
-        prefix = f"safety.workspace[{i}]"
+    tilt = r.get(s, "max_tilt_deg", "safety", float, None, non_negative=True)
+    if tilt is not None and tilt > 180.0:
+        raise r.fail("safety.max_tilt_deg", f"expected an angle from 0 to 180 degrees, got {tilt}")
+    return SafetyEnvelope(
+        workspaces=boxes,
+        max_speed=r.get(s, "max_speed", "safety", float, positive=True),
+        max_acceleration=r.get(s, "max_acceleration", "safety", float, None, positive=True),
+        keep_out=_boxes(r, r.get(s, "keep_out", "safety", list, []), "safety.keep_out"),
+        max_tilt_deg=tilt,
+        protective_stop=r.get(s, "protective_stop", "safety", str, "latch", choices=("latch", "auto-resume")),
+    )
+
+
+def _boxes(r: _Reader, entries: list, key: str) -> tuple[WorkspaceBox, ...]:
+    """[[safety.workspace]] / [[safety.keep_out]]: named axis-aligned boxes of the cell frame."""
+    boxes = []
+    for i, box in enumerate(entries):
+        prefix = f"{key}[{i}]"
         if not isinstance(box, dict):
             raise r.fail(prefix, f"expected a table with name, min, max; got {box!r}")
         r.no_extra(box, {"name", "min", "max"}, prefix)
@@ -409,11 +430,44 @@ def _safety(r: _Reader, raw: dict) -> SafetyEnvelope:
         if not all(a < b for a, b in zip(lo, hi)):
             raise r.fail(prefix, f"expected min < max on every axis, got min={list(lo)} max={list(hi)}")
         boxes.append(WorkspaceBox(r.get(box, "name", prefix, str, f"box{i}"), lo, hi))
-    return SafetyEnvelope(
-        workspaces=tuple(boxes),
-        max_speed=r.get(s, "max_speed", "safety", float, positive=True),
-        max_acceleration=r.get(s, "max_acceleration", "safety", float, None, positive=True),
-    )
+    return tuple(boxes)
+
+
+TOOL_KEYS = {"device", "tcp", "mass", "extent", "change_at"}
+
+
+def _tools(r: _Reader, raw: dict, devices: dict[str, DeviceConfig]) -> tuple[ToolSpec, ...]:
+    """[tools.NAME]: the tools on the arm's flange, the first active after configure."""
+    table = r.table(raw, "tools", "", required=False)
+    out = []
+    for name, t in table.items():
+        prefix = f"tools.{name}"
+        if not isinstance(t, dict):
+            raise r.fail(prefix, f"expected a table with device, tcp, mass, extent; got {t!r}")
+        r.no_extra(t, TOOL_KEYS, prefix)
+        device = r.get(t, "device", prefix, str, None)
+        if device is not None:
+            if device not in devices:
+                raise r.fail(f"{prefix}.device", f"names device {device!r}, which is not declared under [devices]")
+            if devices[device].role not in ("suction", "gripper"):
+                raise r.fail(f"{prefix}.device", f"device {device!r} has role {devices[device].role!r}, "
+                                                 "expected 'suction' or 'gripper' (what a tool carries)")
+        tcp = r.vector(t, "tcp", prefix, 7, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+        try:
+            tcp_pose = Pose.from_arrays(tcp[:3], tcp[3:])
+        except ValueError as exc:
+            raise r.fail(f"{prefix}.tcp", f"expected [x, y, z, qx, qy, qz, qw] with a unit quaternion ({exc})")
+        extent = r.vector(t, "extent", prefix, 3, None)
+        if extent is not None and not all(v > 0 for v in extent):
+            raise r.fail(f"{prefix}.extent", f"expected three positive sizes [x, y, length] in metres, got {extent}")
+        change_at = r.vector(t, "change_at", prefix, 3, None)
+        out.append(ToolSpec(name, device, tcp_pose, r.get(t, "mass", prefix, float, 0.0, non_negative=True),
+                            None if extent is None else tuple(extent), None if change_at is None else tuple(change_at)))
+    carried = [spec.device for spec in out if spec.device is not None]
+    for device in set(carried):
+        if carried.count(device) > 1:
+            raise r.fail("tools", f"device {device!r} is carried by more than one tool")
+    return tuple(out)
 
 
 def _locations(r: _Reader, raw: dict, devices: dict[str, DeviceConfig]) -> dict[str, LocationInfo]:

@@ -1,4 +1,5 @@
-"""Operator control of a running task: pause, resume, and a graceful stop.
+"""Operator control of a running task: pause, resume, a graceful stop, and the
+acknowledgement a protective stop waits for.
 
 Two ways in, both read by the runner between ticks:
 
@@ -15,6 +16,11 @@ is halted, what the tool holds is put back where it came from, and the run ends 
 trace, summary and state written. Pause holds the tree between two ticks: in sim nothing
 moves while paused; on a real cell an action already sent to a device finishes its stroke
 first (stop, not pause, halts a motion mid-way).
+
+`ack` acknowledges a latched protective stop (a collision, an emergency stop: see
+trees/recovery.py): after a person has looked at the cell, the recovery reconnects the
+arm and the task goes on. An `ack` while nothing is latched is kept for nothing: each
+latch needs an acknowledgement written after it.
 """
 from __future__ import annotations
 
@@ -25,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 CONTROL_FILE = "control"
-COMMANDS = ("pause", "resume", "stop")
+COMMANDS = ("pause", "resume", "stop", "ack")
 
 
 class ControlError(ValueError):
@@ -58,6 +64,7 @@ class RunControl:
         self.path = None if run_dir is None else Path(run_dir) / CONTROL_FILE
         self.paused = False
         self.stop: str | None = None
+        self.acks = 0  # acknowledgements received (a latched protective stop waits for the next)
         self._stamp: int | None = None
         self._signals = 0
         self._saved: dict[int, Any] = {}
@@ -83,6 +90,8 @@ class RunControl:
             self.paused = False
         elif command == "stop":
             self.stop = self.stop or "control file"
+        elif command == "ack":
+            self.acks += 1
         else:
             return None
         return command

@@ -81,6 +81,7 @@ class RunStats:
     recoveries_failed: int = 0
     rejected: Counter = field(default_factory=Counter)  # proposals given up before trying, by reason
     dropped: int = 0  # objects lost from the tool in transfer
+    refused: Counter = field(default_factory=Counter)  # motions the safety layer refused, by operation
     failed_recoveries_in_a_row: int = 0
     last: dict[str, Any] = field(default_factory=dict)
 
@@ -100,6 +101,8 @@ class RunStats:
         elif kind == "rejected":
             self.rejected["unsafe" if str(data.get("reason", "")).startswith("unsafe") else
                           str(data.get("reason"))] += 1
+        elif kind == "refused":
+            self.refused[str(data.get("operation"))] += 1
         elif kind == "fault":
             self.faults += 1
         elif kind == "recovery":
@@ -166,6 +169,7 @@ def run_task(deployment: Deployment, options: RunOptions, say: Callable[[str], N
             masses=masses, state=state, started_at=clock.now(), goal=goal,
             product_images={it.name: list(it.images) for it in items},
             tick_s=deployment.run.tick_s, max_attempts=deployment.run.max_attempts, policy=deployment.policy,
+            motion=deployment.motion,
         )
         clear_task_blackboard()
         tree = py_trees.trees.BehaviourTree(TREES[options.task]())
@@ -358,7 +362,11 @@ def _tick_until_done(tree: py_trees.trees.BehaviourTree, stats: RunStats, say: C
 
 
 def _obey(control: RunControl, task: TaskContext, say: Callable[[str], None], emit: Callable[..., None]) -> None:
-    if control.stop and not task.stop_requested:
+    if control.acks != task.acks:
+        task.acks = control.acks
+        say("pickfirst: acknowledged" + ("" if task.latched else " (nothing was latched)"))
+        emit("operator", command="ack", source="control file", latched=task.latched)
+    elif control.stop and not task.stop_requested:
         task.stop_requested = control.stop
         say(f"pickfirst: stopping ({control.stop}): finishing safely, putting back what is held")
         emit("operator", command="stop", source=control.stop)
@@ -397,6 +405,7 @@ def _summarise(cell: Cell, stats: RunStats, wall_start: float, initial: list[str
         "successes": dict(stats.successes),
         "attempts_total": sum(stats.attempts.values()),
         "rejected": dict(stats.rejected),
+        "refused": dict(stats.refused),
         "dropped": stats.dropped,
         "successes_total": sum(stats.successes.values()),
         "placed": stats.placed,

@@ -26,6 +26,12 @@ class DeviceDisconnected(HalError):
     """The transport to the device is gone (socket closed, port vanished)."""
 
 
+class ProtectiveStop(DeviceDisconnected):
+    """The device stopped for a safety reason it reports or its driver infers: a collision,
+    an emergency stop, a protective stop. The cell must not move again until a person has
+    looked: the tree latches it and waits for an operator's acknowledgement."""
+
+
 class ProtocolError(HalError):
     """The device answered with bytes that do not parse as its protocol."""
 
@@ -34,8 +40,18 @@ class DeviceFault(HalError):
     """The device reports a fault of its own, or a reading is stale."""
 
 
-class SafetyViolation(HalError):
-    """A command was refused before being sent: outside the envelope."""
+class SafetyViolation(Exception):
+    """A motion was refused before anything was sent: it would leave the safety envelope.
+
+    Not a HalError: the device is fine, and reconnecting it would change nothing. The
+    tree abandons what it was trying (a pick candidate, a place spot), counts the
+    refusal apart from device faults, and never "recovers" from it (hal/safety.py)."""
+
+    def __init__(self, device: str, operation: str, detail: str) -> None:
+        self.device = device
+        self.operation = operation
+        self.detail = detail
+        super().__init__(f"{device}: {operation}: {detail}")
 
 
 class LifecycleError(HalError):

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from hal.actions import Action, FailedAction
-from hal.errors import DeviceDisconnected, DeviceFault, DeviceTimeout, HalError, ProtocolError
+from hal.errors import DeviceDisconnected, DeviceFault, DeviceTimeout, HalError, ProtectiveStop, ProtocolError
 from hal.interfaces import Device
 
 ERRORS: dict[str, type[HalError]] = {
@@ -23,6 +23,7 @@ ERRORS: dict[str, type[HalError]] = {
     "disconnected": DeviceDisconnected,
     "fault": DeviceFault,
     "protocol": ProtocolError,
+    "protective_stop": ProtectiveStop,  # a collision or an e-stop: the tree latches until acknowledged
 }
 
 

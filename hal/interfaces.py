@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import enum
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
@@ -32,7 +32,7 @@ import numpy as np
 
 from hal.actions import Action, ActionState, PolledAction, Routine, immediate
 from hal.errors import DeviceDisconnected, DeviceFault, DeviceTimeout, HalError, LifecycleError
-from hal.safety import SafetyEnvelope
+from hal.safety import Body, BodyBox, SafetyEnvelope, held_box, tool_box
 from hal.types import (
     GripperReading,
     GuardedMoveResult,
@@ -42,6 +42,7 @@ from hal.types import (
     RGBDFrame,
     ScaleReading,
     SuctionReading,
+    ToolSpec,
 )
 
 T = TypeVar("T")
@@ -181,10 +182,13 @@ def check_fresh(device: str, operation: str, timestamp: float, now: float, max_a
 class Arm(Device):
     """A position-controlled arm moving a tool centre point (TCP) in world coordinates.
 
-    Every motion is checked against the safety envelope before the backend sees it.
-    An arm may carry several tools (the ARC cell's suction cup and parallel jaws), each
-    with its own TCP: `tools()` names them, `set_tool` makes one the TCP that poses and
-    moves refer to. An arm with one tool calls it "tool0".
+    Every motion is checked against the safety envelope along its whole path before the
+    backend sees it (`hal/safety.py`): from the pose the arm is known to be at, with the
+    active tool's box and the held object's box (`hold`). An arm may carry several tools
+    (the ARC cell's suction cup and parallel jaws), each with its own TCP: the deployment
+    declares them (`[tools.NAME]`, `declare_tools`), `tools()` names them, `set_tool`
+    makes one the TCP that poses and moves refer to. An arm with none declared has the
+    backend's own ("tool0" for one tool).
     """
 
     role = "arm"
@@ -194,10 +198,27 @@ class Arm(Device):
         self.safety = safety or SafetyEnvelope()
         self._speed = speed if speed is not None else self.safety.max_speed
         self._tool: str | None = None
+        self._specs: dict[str, ToolSpec] = {}
+        self._held: BodyBox | None = None
+        self._known: Pose | None = None  # where the last motion ended (None: ask the arm)
+
+    # -- tools -------------------------------------------------------------------------
+    def declare_tools(self, specs: Sequence[ToolSpec]) -> None:
+        """The deployment's tools, before configure; the backend may refuse one it cannot carry."""
+        for spec in specs:
+            self._accept_tool(spec)
+        self._specs = {spec.name: spec for spec in specs}
+        self._tool = None
 
     def tools(self) -> tuple[str, ...]:
         """Names of the tools this arm carries, the first being active after configure."""
-        return self._tools()
+        return tuple(self._specs) if self._specs else self._tools()
+
+    def tool_spec(self, name: str | None = None) -> ToolSpec:
+        """The declaration of tool `name` (the active one by default); a bare spec for an
+        undeclared backend tool."""
+        name = self.tool if name is None else name
+        return self._specs.get(name) or ToolSpec(name)
 
     @property
     def tool(self) -> str:
@@ -214,6 +235,7 @@ class Arm(Device):
         action = self._begin("set_tool", self._start_set_tool, name)
 
         def changed(done: Action[None]) -> None:
+            self._known = None  # the TCP moved to another point of the flange
             if done.state is ActionState.SUCCEEDED:
                 self._tool = name
 
@@ -230,9 +252,30 @@ class Arm(Device):
     def _tools(self) -> tuple[str, ...]:
         return ("tool0",)
 
+    def _accept_tool(self, spec: ToolSpec) -> None:
+        """Raise ValueError for a declared tool this backend cannot carry."""
+
     def _set_tool(self, name: str) -> None:
         """Switch the backend's TCP. Single-tool arms never get here."""
 
+    # -- what moves with the TCP ------------------------------------------------------
+    def hold(self, extent: Sequence[float] | None) -> None:
+        """The object the tool now holds, as an (x, y, depth) box beyond the TCP along the
+        tool axis (None: nothing), so that the safety checks keep it in the workspace too."""
+        self._held = None if extent is None else held_box(extent)
+
+    @property
+    def held_extent(self) -> BodyBox | None:
+        return self._held
+
+    def body(self, guarded: bool = False) -> Body:
+        """The moving body the safety checks: the active tool's box and the held object's,
+        except in a guarded move, which is meant to end where what is held touches down."""
+        spec = self.tool_spec()
+        body = Body(() if spec.extent is None else (tool_box(spec.extent),))
+        return body if guarded else body.with_box(self._held)
+
+    # -- motion -----------------------------------------------------------------------
     @property
     def speed(self) -> float:
         return self._speed
@@ -242,22 +285,67 @@ class Arm(Device):
         self._speed = float(speed)
 
     def pose(self) -> Pose:
-        return self._call("pose", self._pose)
+        pose = self._call("pose", self._pose)
+        self._known = pose
+        return pose
 
     def joints(self) -> tuple[float, ...]:
         return self._call("joints", self._joints)
 
+    def check_path(self, waypoints: Sequence[Pose], speed: float | None = None, operation: str = "move_to",
+                   from_here: bool = True) -> None:
+        """Raise SafetyViolation unless the straight moves through `waypoints` (from where the
+        arm is, or from the first waypoint) stay in the envelope, with the active tool and
+        what it holds: what a planner asks before it commits to a candidate."""
+        v = self._speed if speed is None else float(speed)
+        start = self._start_pose() if from_here else None
+        for target in waypoints:
+            self.safety.check_move(self.name, operation, target, v, start, self.body(operation == "guarded_move"))
+            start = target
+
     def start_move_to(self, target: Pose, speed: float | None = None) -> Action[Pose]:
         """Start a straight-line TCP move to `target`; the action's value is the pose reached."""
         v = self._speed if speed is None else float(speed)
-        self.safety.check_move(self.name, "move_to", target, v)
-        return self._begin("move_to", self._start_move_to, target, v)
+        self._check_motion("move_to", target, v, self.body())
+        return self._track(self._begin("move_to", self._start_move_to, target, v), lambda pose: pose)
 
     def start_guarded_move(self, target: Pose, speed: float | None = None) -> Action[GuardedMoveResult]:
         """Start a move towards `target` that stops at the first contact."""
         v = self._speed if speed is None else float(speed)
-        self.safety.check_move(self.name, "guarded_move", target, v)
-        return self._begin("guarded_move", self._start_guarded_move, target, v)
+        self._check_motion("guarded_move", target, v, self.body(guarded=True))
+        return self._track(self._begin("guarded_move", self._start_guarded_move, target, v),
+                           lambda result: result.pose)
+
+    def _check_motion(self, operation: str, target: Pose, speed: float, body: Body) -> None:
+        """The end point first (refused without a word to the arm), then the whole path."""
+        self.safety.check_move(self.name, operation, target, speed, None, body)
+        start = self._start_pose()
+        if start is not None:
+            self.safety.check_move(self.name, operation, target, speed, start, body)
+
+    def _start_pose(self) -> Pose | None:
+        """Where the next motion starts: where the last one ended, else the arm's answer
+        (None when it cannot say: only the end point is checked then)."""
+        if self._known is None and self._state is LifecycleState.ACTIVE:
+            try:
+                self.pose()
+            except HalError:
+                return None
+        return self._known
+
+    def _track(self, action: Action[T], reached: Callable[[T], Pose]) -> Action[T]:
+        """Remember where a motion ended; a stopped or failed one ended somewhere unknown."""
+        self._known = None
+
+        def ended(done: Action[T]) -> None:
+            self._known = reached(done.result) if done.state is ActionState.SUCCEEDED else None
+
+        action.add_done_callback(ended)
+        return action
+
+    def recover(self) -> None:
+        self._known = None
+        super().recover()
 
     def start_home(self) -> Action[Pose]:
         return self.start_move_to(self._home_pose())
@@ -321,6 +409,14 @@ class ParallelGripper(Device):
 
     def reading(self) -> GripperReading:
         return self._call("reading", self._reading)
+
+    def stroke(self) -> float:
+        """The jaws' full opening, metres, as the device reports it or its declaration says:
+        what the tree opens to and plans grasps against."""
+        return self._call("stroke", self._full_opening)
+
+    @abstractmethod
+    def _full_opening(self) -> float: ...
 
     @abstractmethod
     def _open(self, width: float | None) -> GripperReading: ...

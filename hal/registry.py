@@ -18,6 +18,7 @@ from typing import Any, Callable, ClassVar, Protocol
 
 from hal.interfaces import ROLES, Device
 from hal.safety import SafetyEnvelope
+from hal.types import ToolSpec
 
 ENTRY_POINT_GROUP = "pickfirst.hal"
 
@@ -89,6 +90,7 @@ class BackendContext:
     safety: SafetyEnvelope
     sections: dict[str, dict[str, Any]] = field(default_factory=dict)
     overrides: dict[str, Any] = field(default_factory=dict)
+    tools: tuple[ToolSpec, ...] = ()  # the deployment's [tools.NAME] (the cell builder declares them to the arm)
     _shared: dict[str, Any] = field(default_factory=dict)
     _closers: list[Callable[[], None]] = field(default_factory=list)
 

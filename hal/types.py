@@ -41,6 +41,25 @@ class Pose:
 
 
 @dataclass(frozen=True)
+class ToolSpec:
+    """A tool on the arm's flange as the deployment declares it (`[tools.NAME]`).
+
+    `device` names the deployment device the tool carries (the suction cup, the jaws; None:
+    none, a probe); `tcp` is its tool centre point in the flange frame (z along the tool,
+    pointing out of it); `mass` in kg; `extent` the (x, y, length) box from the TCP back to
+    the flange that the safety layer keeps in the workspace (None: the TCP alone);
+    `change_at` where the arm goes to change to this tool (a tool stand, a spot clear of
+    the bins to flip a cup; None: where it is, at travel height)."""
+
+    name: str
+    device: str | None = None
+    tcp: Pose = Pose((0.0, 0.0, 0.0))
+    mass: float = 0.0
+    extent: tuple[float, float, float] | None = None
+    change_at: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
 class GuardedMoveResult:
     """Outcome of a move that stops on contact."""
 

@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from sim.motion_profile import fractions
 from sim.pb import p, run_to_end
 
 from sim.suction_model import CupSpec, SealResult, evaluate_seal
@@ -119,7 +121,7 @@ class Effector:
         return run_to_end(self.move_steps(position, orientation, speed, guarded, obstacles, max_steps))
 
     def move_steps(self, position, orientation, speed: float, guarded: bool, obstacles: list[int],
-                   max_steps: int = 20000):
+                   max_steps: int = 20000, accel: float | None = None):
         """`move` as a step routine: yields the step's seconds after each physics step,
         returns the MoveOutcome; closed early, the tool stays where that step left it."""
         start_p, start_q = self.position.copy(), self.orientation.copy()
@@ -128,12 +130,9 @@ class Effector:
         goal_q = goal_q / np.linalg.norm(goal_q)
         dist = float(np.linalg.norm(goal_p - start_p))
         rot = 2 * np.arccos(min(1.0, abs(float(np.dot(start_q, goal_q)))))
-        step_len = max(speed * self.time_step, 1e-6)
-        n = int(np.ceil(max(dist / step_len, rot / (2.0 * self.time_step), 1)))
-        n = min(n, max_steps)
+        profile = fractions(dist, rot, speed, self.time_step, accel, max_steps=max_steps)
         taken = 0
-        for i in range(1, n + 1):
-            t = i / n
+        for i, t in enumerate(profile, start=1):
             pos = start_p + t * (goal_p - start_p)
             q = slerp(start_q, goal_q, t)
             prev_p, prev_q = self.position, self.orientation

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim.motion_profile import fractions
+
 from sim.effector import slerp
 from sim.pb import p, run_to_end
 
@@ -149,7 +151,7 @@ class JawGripper:
         return run_to_end(self.move_steps(position, orientation, speed, guarded, max_steps, carried))
 
     def move_steps(self, position, orientation, speed: float, guarded: bool, max_steps: int = 20000,
-                   carried: frozenset[int] = frozenset()):
+                   carried: frozenset[int] = frozenset(), accel: float | None = None):
         """Drive the palm along a straight line at `speed`; `guarded` stops at the first contact
         of the palm, the fingers or a `carried` body with anything else, backing off to the
         last free increment (as the suction tool does). Contacts between the fingers and what
@@ -162,12 +164,8 @@ class JawGripper:
         rot = 2 * np.arccos(min(1.0, abs(float(np.dot(start_q, goal_q)))))
         # a smooth start and stop (smoothstep: the peak speed is 1.5 x the mean), as an arm's
         # trajectory generator would: a jump to full speed would shake a held object loose
-        n = int(min(max(np.ceil(1.5 * dist / max(speed * self.time_step, 1e-6)), rot / (2.0 * self.time_step), 1),
-                    max_steps))
         prev = start
-        for i in range(1, n + 1):
-            u = i / n
-            s = u * u * (3.0 - 2.0 * u)
+        for s in fractions(dist, rot, speed, self.time_step, accel, smooth=True, max_steps=max_steps):
             target = start + (goal - start) * s
             q = slerp(start_q, goal_q, s)
             p.changeConstraint(self.constraint, target.tolist(), q.tolist(), maxForce=self.palm_force,

@@ -277,14 +277,15 @@ class SimWorld:
         """Move the active tool in a straight line; -> (hit, position, orientation, travelled)."""
         return run_to_end(self.move_tool_steps(position, orientation, speed, guarded))
 
-    def move_tool_steps(self, position, orientation, speed: float, guarded: bool):
+    def move_tool_steps(self, position, orientation, speed: float, guarded: bool, accel: float | None = None):
         """`move_tool` as a step routine (yields each physics step's seconds); closed
-        early, the tool stops where it is."""
+        early, the tool stops where it is. `accel`: the acceleration limit (m/s^2), if any."""
         if self.tool == "suction":
-            out = yield from self.effector.move_steps(position, orientation, speed, guarded, self.obstacles())
+            out = yield from self.effector.move_steps(position, orientation, speed, guarded, self.obstacles(),
+                                                      accel=accel)
             return out.hit, out.position, out.orientation, out.travelled
         hit, travelled = yield from self.jaws.move_steps(position, orientation, speed, guarded,
-                                                         carried=frozenset(self.jaws_held()))
+                                                         carried=frozenset(self.jaws_held()), accel=accel)
         return hit, self.jaws.position.copy(), self.jaws.orientation.copy(), travelled
 
     def step_routine(self, n: int):

@@ -5,7 +5,9 @@ namespace), receives the `TaskContext` in `setup(task=...)`, and implements `ste
 A HAL error during `step()` is a FAILURE with the error as feedback, an event in the
 trace, and a `fault` record on the blackboard for the recovery subtrees
 (`trees/recovery.py`): the tree decides what to do about it, the behaviour never
-swallows it silently.
+swallows it silently. A motion the safety layer refuses (`SafetyViolation`) is a FAILURE
+too, with a `refused` event and a `refusal` record: not a fault (no device is
+reconnected); the tree only puts down what the tool holds.
 
 `step()` either returns a status at once (a check, a computation) or is a generator
 that yields the HAL actions it starts (`hal/actions.py`) and returns a status:
@@ -35,7 +37,7 @@ import py_trees
 from py_trees.common import Access, Status
 
 from hal.actions import Action, ActionState, ActionStopped
-from hal.errors import HalError
+from hal.errors import HalError, SafetyViolation
 from trees.context import TaskContext
 
 NAMESPACE = "/task"
@@ -50,6 +52,16 @@ class DeviceFaultRecord:
     error: str  # the HalError class name
     detail: str
     node: str  # the behaviour that met it
+
+
+@dataclass(frozen=True)
+class RefusalRecord:
+    """A motion the safety layer refused: nothing was sent, no device is at fault."""
+
+    device: str
+    operation: str
+    detail: str
+    node: str
 
 
 def clear_task_blackboard() -> None:
@@ -71,8 +83,9 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
             self.bb.register_key(key=key, access=Access.READ)
         for key in self.WRITES:
             self.bb.register_key(key=key, access=Access.WRITE)
-        if "fault" not in self.WRITES:
-            self.bb.register_key(key="fault", access=Access.WRITE)
+        for key in ("fault", "refusal"):
+            if key not in self.WRITES:
+                self.bb.register_key(key=key, access=Access.WRITE)
         if "source" not in self.WRITES and "source" not in self.READS:
             self.bb.register_key(key="source", access=Access.READ)
         self.task: TaskContext | None = None
@@ -102,6 +115,12 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
             if not getattr(exc, "reported", False):  # `degrade` reported it already
                 self.task.emit("fault", node=self.name, device=exc.device, operation=exc.operation,
                                error=type(exc).__name__, detail=exc.detail)
+            return Status.FAILURE
+        except SafetyViolation as exc:  # not a fault: nothing to recover, the candidate is abandoned
+            self._abandon()
+            self.feedback_message = f"refused: {exc}"
+            self.bb.refusal = RefusalRecord(exc.device, exc.operation, exc.detail, self.name)
+            self.task.emit("refused", node=self.name, device=exc.device, operation=exc.operation, detail=exc.detail)
             return Status.FAILURE
 
     def _resume(self) -> Status:

@@ -7,7 +7,7 @@ clock are typed as protocols: trees depend on their shape, not on the executive.
 from __future__ import annotations
 
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Iterator, Protocol, Sequence
 
 import numpy as np
@@ -86,6 +86,12 @@ class PerceptionSettings:
 
 @dataclass
 class MotionSettings:
+    """How the tree moves the arm (the deployment's `[motion]`; the sim cell's values by
+    default). The jaws' opening is not here: it is the gripper's stroke (`ParallelGripper.stroke`)."""
+
+    MAY_BE_ZERO = ("approach_overshoot", "side_tilt_deg", "finger_floor_clearance", "flush_clearance",
+                   "grasp_width_tolerance")
+
     safe_z: float = SAFE_Z
     approach_distance: float = 0.08  # pre-approach stand-off along the tool axis, metres
     approach_overshoot: float = 0.03  # guarded move goes this far past the surface
@@ -98,12 +104,14 @@ class MotionSettings:
     grasp_depth: float = 0.03  # grasp down: finger tips this far below the object's top
     grasp_margin: float = 0.02  # jaws open this much wider than the proposed opening
     grasp_width_tolerance: float = 0.008  # closed wider than the proposed opening + this: two objects, let go
-    max_opening: float = 0.11  # the jaws' full opening, metres
     finger_thickness: float = 0.012  # across the jaw: what a flush grasp slides along the wall
     finger_floor_clearance: float = 0.004  # finger tips stop this far above the bin floor
     flush_clearance: float = 0.001  # flush grasp: wall-side finger this far off the wall
     disturbance_radius: float = 0.08  # a failed grasp may have pushed what lies this close to its centre
     scale_timeout_s: float = 3.0  # wait this long for a scale to settle before using an unsteady reading
+    held_footprint: float = 0.08  # metres: the safety layer's box around a held object, across the tool axis
+    # from the devices, not the deployment file: the jaws' full opening (ParallelGripper.stroke), set by the runner
+    jaw_stroke: float | None = field(default=None, metadata={"from_device": True})
 
 
 @dataclass
@@ -143,7 +151,17 @@ class TaskContext:
     stop_requested: str | None = None  # why the operator asked to stop (the runner sets it)
     ending: str | None = None  # why the wind-down branch ends the task (trees/wind_down.py)
     cycles: int = 0  # attempt cycles begun (ChooseSource counts them)
+    latched: str | None = None  # a protective stop the cell holds for (trees/recovery.py), until acknowledged
+    acks: int = 0  # operator acknowledgements so far (the runner counts them)
     _critical: int = 0
+
+    def motion_settings(self) -> MotionSettings:
+        """`motion` completed with what the devices report: the jaws' opening is the
+        gripper's stroke (asked once), never a constant."""
+        gripper = self.cell.gripper
+        if self.motion.jaw_stroke is None and gripper is not None:
+            self.motion = replace(self.motion, jaw_stroke=gripper.stroke())
+        return self.motion
 
     def elapsed(self) -> float:
         return self.clock.now() - self.started_at

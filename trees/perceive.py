@@ -175,8 +175,8 @@ class ProposeGrasps(TaskBehaviour):
         grasps = grasp_proposals(gmap, max_proposals=settings.max_grasp_proposals,
                                  min_distance_px=settings.grasp_spacing_cells)
         # a flush grasp closes from the full opening: not where that sweeps a neighbour in
-        motion = self.task.motion
-        clear = flush_sweep_clear(self.bb.heightmap, grasps, motion.max_opening, wall_margin=WALL_MARGIN,
+        motion = self.task.motion_settings()
+        clear = flush_sweep_clear(self.bb.heightmap, grasps, motion.jaw_stroke, wall_margin=WALL_MARGIN,
                                   slot=FLUSH_SLOT, finger_width=finger)
         proposals = list(self.bb.proposals) + clear
         doubtful = [g for g in grasps if not any(g is c for c in clear)]

@@ -74,7 +74,7 @@ class PickWithPrimitives(TaskBehaviour):
     WRITES = ("pick",)
 
     def step(self) -> Status:
-        cell, motion = self.task.cell, self.task.motion
+        cell, motion = self.task.cell, self.task.motion_settings()
         place = Place.of(cell, self.source())
         reasons = []
         disturbed: list[np.ndarray] = []  # where failed grasps may have pushed things since the capture
@@ -104,6 +104,8 @@ class PickWithPrimitives(TaskBehaviour):
                 elif (yield from self._two_or_more()):  # weighed before leaving the bin: back in at once
                     yield from lower_and_release(cell, np.asarray(pick.contact.xyz, dtype=float), motion)
                     outcome = Outcome(False, "double pick", None, outcome.axis, outcome.reading)
+                else:  # out of the clutter: from here on the safety layer keeps what is held clear too
+                    cell.arm.hold(held_extent(outcome, place, motion))
             if outcome.reason == LEAK:
                 self._remember_leak(proposal)
             line = self._attempt(proposal, outcome)
@@ -146,10 +148,10 @@ class PickWithPrimitives(TaskBehaviour):
 
     def _refused(self, primitive, proposal, place: Place) -> str:
         """Why the safety envelope refuses this alternative's approach ("" if it does not)."""
-        arm, motion = self.task.cell.arm, self.task.motion
+        arm, motion = self.task.cell.arm, self.task.motion_settings()
         try:
-            for pose in primitive.waypoints(proposal, motion, place):
-                arm.safety.check_move(arm.name, "guarded_move", pose, motion.approach_speed)
+            arm.check_path(primitive.waypoints(proposal, motion, place), motion.approach_speed, "guarded_move",
+                           from_here=False)
         except SafetyViolation as exc:
             self.task.planner.reject(proposal, f"unsafe: {exc.detail}")
             self.task.emit("rejected", primitive=proposal.primitive, reason=exc.detail,
@@ -172,6 +174,18 @@ class PickWithPrimitives(TaskBehaviour):
                        position=[round(float(v), 4) for v in proposal.position], **extra)
         shown = f"{outcome.reading * 1000:.0f} mm" if jaws else f"{outcome.reading:.0f} kPa"
         return f"{proposal.primitive} {outcome.reason} ({shown})"
+
+
+def held_extent(outcome: Outcome, place: Place, motion) -> tuple[float, float, float]:
+    """The box the safety layer keeps clear for what was just picked and lifted, before
+    anyone knows what it is: the footprint setting across the tool axis; along it, for a
+    pick from above, down to the bin floor from where the tool met it (the most it can
+    hang down), else the footprint too. (Set once the lift is done: in the clutter the
+    object is where it was, and the guess would put it through the floor it stood on.)"""
+    f = motion.held_footprint
+    if outcome.contact is not None and outcome.axis[2] < -0.9:
+        return f, f, float(np.clip(outcome.contact.xyz[2] - place.floor_z, 0.01, 0.3))
+    return f, f, f
 
 
 def lift(cell, pick: Pick, motion):

@@ -133,7 +133,7 @@ class SuctionPrimitive:
         arm, suction = cell.arm, cell.suction
         axis, pre, goal = self._targets(proposal, motion, place)
         yield arm.start_move_to(above(arm.pose().xyz, motion.safe_z))
-        yield from use_tool(cell, self.tool)
+        yield from use_tool(cell, self.tool, motion)
         yield arm.start_move_to(above(pre.xyz, motion.safe_z, axis))
         axis_t = tuple(float(v) for v in axis)
         if not (yield from descend_to(cell, pre, motion)):
@@ -172,7 +172,7 @@ class GraspPrimitive:
         return np.asarray(proposal.position, dtype=float)[:2], float(proposal.angle), self.opening(proposal, motion)
 
     def opening(self, proposal, motion: MotionSettings) -> float:
-        return float(min(proposal.width + motion.grasp_margin, motion.max_opening))
+        return float(min(proposal.width + motion.grasp_margin, motion.jaw_stroke))
 
     def _targets(self, proposal, motion: MotionSettings, place: Place) -> tuple[Pose, Pose, Pose, float]:
         xy, angle, opening = self.grasp_centre(proposal, motion, place)
@@ -193,7 +193,7 @@ class GraspPrimitive:
         arm, gripper = cell.arm, cell.gripper
         travel, pre, goal, opening = self._targets(proposal, motion, place)
         yield arm.start_move_to(above(arm.pose().xyz, motion.safe_z))
-        yield from use_tool(cell, self.tool)
+        yield from use_tool(cell, self.tool, motion)
         yield gripper.start_open(opening)  # type: ignore[union-attr]
         yield arm.start_move_to(travel)
         axis = tuple(float(v) for v in DOWN)
@@ -221,7 +221,7 @@ class FlushGraspPrimitive(GraspPrimitive):
 
     def grasp_centre(self, proposal, motion: MotionSettings, place: Place) -> tuple[np.ndarray, float, float]:
         xy = np.asarray(proposal.position, dtype=float)[:2].copy()
-        opening = motion.max_opening  # fully open: the wall-side finger is then the jaws' outermost part
+        opening = motion.jaw_stroke  # fully open: the wall-side finger is then the jaws' outermost part
         # the nearest wall and the direction from it into the bin
         gaps = {(0, +1): xy[0] - place.x[0], (0, -1): place.x[1] - xy[0],
                 (1, +1): xy[1] - place.y[0], (1, -1): place.y[1] - xy[1]}

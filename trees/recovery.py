@@ -1,12 +1,18 @@
 """Recovery subtrees: what the cell does after a device fault, so a run never stalls.
 
     recover (selector)
-    └── device fault (sequence)
-        ├── a device faulted?          the blackboard's `fault` record
-        └── recover device             close + configure + activate with backoff;
-                                       after the arm, the cup or the jaws, the arm goes
-                                       home, and whatever the tool still holds is put
-                                       back into the source bin
+    ├── device fault (sequence)
+    │   ├── a device faulted?          the blackboard's `fault` record
+    │   └── recover device             close + configure + activate with backoff;
+    │                                  after the arm, the cup or the jaws, the arm goes
+    │                                  home, and whatever the tool still holds is put
+    │                                  back into the source bin. A protective stop
+    │                                  (a collision, an e-stop) latches first: the cell
+    │                                  holds until an operator acknowledges it
+    └── motion refused (sequence)
+        ├── a motion was refused?      the blackboard's `refusal` record
+        └── put down after refusal     nothing to reconnect: what the tool holds goes
+                                       back into the source bin, the arm home
 
 The stow tree runs this after a failed attempt. A recovered device makes the tick
 RUNNING (the task goes on; the next tick retries the cycle); no fault, or a device
@@ -18,13 +24,14 @@ import py_trees
 from py_trees.common import Status
 
 from hal.actions import Timer
-from hal.errors import HalError
+from hal.errors import HalError, ProtectiveStop
 from hal.interfaces import Arm, LifecycleState, ParallelGripper, SuctionCup
 from trees.base import TaskBehaviour
 from trees.motion import above
 from trees.tools import holding, put_back
 
 BACKOFF_S = (0.05, 0.2, 0.8)  # waits before each reconnect attempt
+LATCH_POLL_S = 0.5  # while latched, how often the tree looks for the acknowledgement
 
 
 class DeviceFaulted(TaskBehaviour):
@@ -52,6 +59,8 @@ class RecoverDevice(TaskBehaviour):
             self.feedback_message = f"fault names no device of the cell: {fault.device}"
             self.bb.fault = None
             return Status.FAILURE
+        if fault.error == ProtectiveStop.__name__ and self.task.cell.arm.safety.protective_stop == "latch":
+            yield from self._latch(fault)
         tries = 0
         last_error = ""
         for wait in BACKOFF_S:
@@ -77,6 +86,23 @@ class RecoverDevice(TaskBehaviour):
         self.feedback_message = f"{device.name} recovered after {tries} {'try' if tries == 1 else 'tries'}"
         return Status.SUCCESS
 
+    def _latch(self, fault):
+        """Hold the cell, moving nothing, until an operator acknowledges (`pickfirst control
+        RUN_DIR ack`); RUNNING meanwhile, so a stop or the budget can still end the task
+        (the wind-down then moves nothing either)."""
+        self.task.latched = f"{fault.device}: {fault.detail}"
+        seen = self.task.acks
+        self.task.emit("latched", device=fault.device, operation=fault.operation, detail=fault.detail)
+        self.feedback_message = (f"latched: {fault.device} stopped for safety; waiting for an operator "
+                                 "(pickfirst control RUN_DIR ack)")
+        try:
+            while self.task.acks == seen:
+                yield Timer(LATCH_POLL_S, self.task.clock.now)
+        finally:
+            if self.task.acks != seen:
+                self.task.latched = None
+        self.task.emit("acknowledged", device=fault.device)
+
     def _home_and_put_back(self, arm: Arm):
         cell, motion = self.task.cell, self.task.motion
         yield arm.start_move_to(above(arm.pose().xyz, motion.safe_z))
@@ -86,9 +112,45 @@ class RecoverDevice(TaskBehaviour):
         yield arm.start_home()
 
 
+class MotionRefused(TaskBehaviour):
+    """SUCCESS when the safety layer refused a motion this cycle."""
+
+    READS = ("refusal",)
+
+    def step(self) -> Status:
+        refusal = self.read("refusal")
+        if refusal is None:
+            return Status.FAILURE
+        self.feedback_message = f"{refusal.device}: {refusal.operation} refused: {refusal.detail}"
+        return Status.SUCCESS
+
+
+class PutDownAfterRefusal(TaskBehaviour):
+    """A refused motion left the arm where it was: put back what the tool holds and go
+    home. No device is reconnected, and no fault is counted: the envelope is working."""
+
+    WRITES = ("refusal",)
+
+    def step(self):
+        refusal, self.bb.refusal = self.read("refusal"), None
+        cell, motion = self.task.cell, self.task.motion
+        arm = cell.arm
+        yield arm.start_move_to(above(arm.pose().xyz, motion.safe_z))
+        if holding(cell):
+            yield from put_back(cell, self.source(), motion)
+            self.task.emit("put_back", location=self.source(), reason=f"{refusal.operation} refused")
+        yield arm.start_home()
+        self.feedback_message = f"after the refused {refusal.operation}: arm home, nothing held"
+        return Status.SUCCESS
+
+
 def create_recovery_tree() -> py_trees.behaviour.Behaviour:
     device = py_trees.composites.Sequence("device fault", memory=True, children=[
         DeviceFaulted("a device faulted?"),
         RecoverDevice("recover device"),
     ])
-    return py_trees.composites.Selector("recover", memory=False, children=[device])
+    refused = py_trees.composites.Sequence("motion refused", memory=True, children=[
+        MotionRefused("a motion was refused?"),
+        PutDownAfterRefusal("put down after refusal"),
+    ])
+    return py_trees.composites.Selector("recover", memory=False, children=[device, refused])

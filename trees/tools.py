@@ -3,10 +3,12 @@
 The helpers that act are routines (generators yielding HAL actions): a behaviour's
 `step()` runs them with `yield from` (trees/base.py).
 
-The ARC cell's end-effector carries a suction cup and parallel jaws. The arm's active
-tool (`Arm.tool`) says which one holds what was picked: "gripper" means the jaws hold
-it (the fingers stopped on something), anything else (the sim's "suction", a
-single-tool arm's "tool0") means the suction cup does (the seal flag).
+The ARC cell's end-effector carries a suction cup and parallel jaws. The tree speaks of
+tools by what they carry: "suction" (the cell's suction cup) and "gripper" (its jaws). The
+arm's tool for each is the one the deployment declares carrying that device
+(`[tools.NAME] device = ...`), or, with no tools declared, the arm's tool of that name
+(the sim's "suction" and "gripper"); a single-tool arm ("tool0") is a suction arm. The
+active tool (`Arm.tool`) says which one holds what was picked.
 """
 from __future__ import annotations
 
@@ -23,20 +25,41 @@ SUCTION_TOOL = "suction"
 GRIPPER_TOOL = "gripper"
 
 
+def tool_for(cell: Cell, role: str) -> str | None:
+    """The arm's tool that carries the cell's `role` device ("suction" or "gripper"), if any."""
+    device = cell.gripper if role == GRIPPER_TOOL else cell.suction
+    arm = cell.arm
+    if device is not None:
+        for name in arm.tools():
+            if arm.tool_spec(name).device == device.name:
+                return name
+    return role if role in arm.tools() else None
+
+
 def can_grasp(cell: Cell) -> bool:
     """The cell has parallel jaws and an arm that can make them its tool."""
-    return cell.gripper is not None and GRIPPER_TOOL in cell.arm.tools()
+    return cell.gripper is not None and tool_for(cell, GRIPPER_TOOL) is not None
 
 
-def use_tool(cell: Cell, name: str) -> Routine:
-    """Make `name` the arm's tool when the arm has tools by that name (else leave it be)."""
-    if name in cell.arm.tools() and cell.arm.tool != name:
-        yield cell.arm.start_set_tool(name)
+def use_tool(cell: Cell, role: str, motion=None) -> Routine:
+    """Make the tool for `role` the arm's tool, if the arm has one (else leave it be). A
+    tool declared with `change_at` is changed there (a tool stand, a spot clear of the
+    bins to flip the cup): up to travel height, over, down to it, change."""
+    name = tool_for(cell, role)
+    arm = cell.arm
+    if name is None or arm.tool == name:
+        return
+    spot = arm.tool_spec(name).change_at
+    if spot is not None and motion is not None:
+        yield arm.start_move_to(above(arm.pose().xyz, motion.safe_z))
+        yield arm.start_move_to(above(np.asarray(spot, dtype=float), motion.safe_z))
+        yield arm.start_move_to(Pose(tuple(float(v) for v in spot), arm.pose().orientation))
+    yield arm.start_set_tool(name)
 
 
 def gripping(cell: Cell) -> bool:
     """True when the jaws, not the suction cup, are the tool in use."""
-    return cell.arm.tool == GRIPPER_TOOL and cell.gripper is not None
+    return cell.gripper is not None and cell.arm.tool == tool_for(cell, GRIPPER_TOOL)
 
 
 def carry(cell: Cell, target_xyz, speed: float | None = None, jaws_speed: float | None = None) -> Routine:
@@ -63,6 +86,7 @@ def let_go(cell: Cell) -> Routine:
         yield cell.gripper.start_open()  # type: ignore[union-attr]
     else:
         yield cell.suction.start_release()
+    cell.arm.hold(None)
 
 
 def stop_holding(cell: Cell) -> Routine:
@@ -71,6 +95,7 @@ def stop_holding(cell: Cell) -> Routine:
         yield cell.gripper.start_open()  # type: ignore[union-attr]
     else:
         yield cell.suction.start_off()
+    cell.arm.hold(None)
 
 
 def carry_over(cell: Cell, spot: np.ndarray, motion) -> Routine:

@@ -19,7 +19,7 @@ from py_trees.common import Status
 from hal.errors import HalError
 from trees.base import TaskBehaviour
 from trees.motion import above
-from trees.tools import GRIPPER_TOOL, holding, put_back, stop_holding
+from trees.tools import gripping, holding, put_back, stop_holding
 
 
 class _StopCondition(TaskBehaviour):
@@ -74,7 +74,12 @@ class PutDownHeld(TaskBehaviour):
 
     def step(self):
         """SUCCESS in any case: the task ends. A device that fails here (the arm that faulted
-        is why the budget ran out) leaves things as they are, and the trace says so."""
+        is why the budget ran out) leaves things as they are, and the trace says so; so does
+        a latched protective stop (nothing moves until a person has looked)."""
+        if self.task.latched:
+            self.feedback_message = f"latched ({self.task.latched}): nothing moved, what is held stays held"
+            self.task.emit("held_after_latch", reason=self.task.latched)
+            return Status.SUCCESS
         try:
             return (yield from self._put_down())
         except HalError as exc:
@@ -90,7 +95,7 @@ class PutDownHeld(TaskBehaviour):
         if held:
             yield from put_back(cell, source, motion)
             self.task.emit("put_back", location=source, reason=self.task.ending or "wind down")
-        elif cell.arm.tool == GRIPPER_TOOL or cell.suction.reading().on:
+        elif gripping(cell) or cell.suction.reading().on:
             yield from stop_holding(cell)
         yield cell.arm.start_move_to(above(cell.arm.pose().xyz, motion.safe_z))
         yield cell.arm.start_home()

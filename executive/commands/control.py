@@ -1,6 +1,6 @@
 """`pickfirst control`: pause, resume or stop a run that is going on.
 
-    pickfirst control RUN_DIR pause|resume|stop
+    pickfirst control RUN_DIR pause|resume|stop|ack
 
 Writes the command to the run's control file (executive/control.py), which the run
 reads between two ticks. `stop` is the graceful stop: the running attempt is halted,
@@ -21,7 +21,8 @@ EXIT_USAGE = 2
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("control", help="pause, resume or stop a running run")
     p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="the run's directory (printed when it starts)")
-    p.add_argument("command", choices=COMMANDS, help="pause: hold between ticks; resume; stop: end gracefully")
+    p.add_argument("command", choices=COMMANDS, help="pause: hold between ticks; resume; stop: end gracefully; "
+                   "ack: acknowledge a latched protective stop (a collision, an e-stop) after looking at the cell")
     p.set_defaults(func=run)
 
 

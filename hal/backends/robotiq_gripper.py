@@ -271,6 +271,9 @@ class RobotiqGripper(RobotiqModbusDevice, ParallelGripper):
     def _start_close_jaws(self, force: float | None) -> Action[GripperReading]:
         return self._action("close_jaws", self._going("close_jaws", self.closed_position, self.force_byte(force)))
 
+    def _full_opening(self) -> float:
+        return self.max_width  # the model's stroke, or the declared `max_width`
+
     def _open(self, width: float | None) -> GripperReading:
         return self._start_open(width).wait()
 

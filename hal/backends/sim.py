@@ -35,6 +35,7 @@ from hal.types import (
     RGBDFrame,
     ScaleReading,
     SuctionReading,
+    ToolSpec,
 )
 from sim.layout import BinSpec, CellLayout, RecognitionStation
 from sim.arc_items import ItemError, arc_object_set, item_spec, read_items
@@ -191,6 +192,11 @@ class SimArm(_SimDevice, Arm):
     def _tools(self) -> tuple[str, ...]:
         return SIM_TOOLS
 
+    def _accept_tool(self, spec: ToolSpec) -> None:
+        if spec.name not in SIM_TOOLS:
+            raise ValueError(f"{self.name}: the sim arm carries the tools {list(SIM_TOOLS)}; "
+                             f"a declared tool must be one of them, got {spec.name!r}")
+
     def _set_tool(self, name: str) -> None:
         self._start_set_tool(name).wait()
 
@@ -225,7 +231,7 @@ class SimArm(_SimDevice, Arm):
     def _moving(self, target: Pose, speed: float, guarded: bool) -> Routine:
         """The tool along a straight line, one physics step per slice; stopped, it stays put."""
         hit, pos, orn, travelled = yield from self.world.move_tool_steps(target.position, target.orientation,
-                                                                         speed, guarded)
+                                                                         speed, guarded, self.safety.max_acceleration)
         if guarded:
             return GuardedMoveResult(hit, Pose.from_arrays(pos, orn), travelled)
         return Pose.from_arrays(pos, orn)
@@ -307,6 +313,9 @@ class SimGripper(_SimDevice, ParallelGripper):
         super()._on_configure()
         if self.max_width is None:
             self.max_width = self.world.jaws.max_width
+
+    def _full_opening(self) -> float:
+        return float(self.max_width)
 
     def _open(self, width: float | None) -> GripperReading:
         return self._start_open(width).wait()

@@ -163,3 +163,74 @@ def test_the_tick_period_is_a_positive_run_setting(tmp_path):
     assert load_deployment(write(tmp_path, edit("max_attempts = 60", "max_attempts = 60\ntick_s = 0.1"))).run.tick_s == 0.1
     with pytest.raises(ConfigError, match="run.tick_s"):
         load_deployment(write(tmp_path, edit("max_attempts = 60", "max_attempts = 60\ntick_s = 0")))
+
+
+def test_motion_settings_are_a_section_with_the_sims_values_as_defaults(tmp_path):
+    from trees.context import MotionSettings
+
+    assert load_deployment(DEFAULT_DEPLOYMENT).motion == MotionSettings()
+    dep = load_deployment(write(tmp_path, SIM + "\n[motion]\nsafe_z = 0.4\napproach_speed = 0.1\nflush_clearance = 0\n"))
+    assert (dep.motion.safe_z, dep.motion.approach_speed, dep.motion.flush_clearance) == (0.4, 0.1, 0.0)
+    with pytest.raises(ConfigError, match="motion.safe_z"):
+        load_deployment(write(tmp_path, SIM + "\n[motion]\nsafe_z = -0.4\n"))
+    # the jaws' opening is the gripper's stroke, not a setting
+    with pytest.raises(ConfigError, match="motion.jaw_stroke: unknown key"):
+        load_deployment(write(tmp_path, SIM + "\n[motion]\njaw_stroke = 0.11\n"))
+    with pytest.raises(ConfigError, match="motion.max_opening: unknown key"):
+        load_deployment(write(tmp_path, SIM + "\n[motion]\nmax_opening = 0.11\n"))
+
+
+TOOLS = '''
+[tools.suction]
+device = "suction"
+tcp = [0.0, 0.0, 0.32, 0.0, 0.0, 0.0, 1.0]
+mass = 0.9
+extent = [0.05, 0.05, 0.3]
+
+[tools.gripper]
+device = "gripper"
+change_at = [0.4, 0.0, 0.45]
+'''
+
+
+def test_tools_name_the_device_they_carry_and_are_checked(tmp_path):
+    dep = load_deployment(write(tmp_path, SIM + TOOLS))
+    cup, jaws = dep.tools
+    assert (cup.name, cup.device, cup.tcp.position, cup.mass, cup.extent) == \
+        ("suction", "suction", (0.0, 0.0, 0.32), 0.9, (0.05, 0.05, 0.3))
+    assert (jaws.name, jaws.tcp.position, jaws.extent, jaws.change_at) == ("gripper", (0.0, 0.0, 0.0), None,
+                                                                             (0.4, 0.0, 0.45))
+    for bad, key, expected in [
+        (TOOLS.replace('device = "gripper"', 'device = "jaws"'), "tools.gripper.device", "names device 'jaws'"),
+        (TOOLS.replace('device = "gripper"', 'device = "tote_scale"'), "tools.gripper.device",
+         "expected 'suction' or 'gripper'"),
+        (TOOLS.replace("extent = [0.05, 0.05, 0.3]", "extent = [0.05, 0.0, 0.3]"), "tools.suction.extent",
+         "positive"),
+        (TOOLS.replace("0.0, 0.0, 0.0, 1.0]", "0.0, 0.0, 0.0, 0.0]"), "tools.suction.tcp", "unit quaternion"),
+        (TOOLS.replace('device = "gripper"', 'device = "suction"'), "tools", "carried by more than one tool"),
+        (TOOLS + "colour = 1\n", "tools.gripper.colour", "unknown key"),
+    ]:
+        with pytest.raises(ConfigError, match=key) as info:
+            load_deployment(write(tmp_path, SIM + bad))
+        assert expected in str(info.value)
+
+
+def test_a_sim_arm_refuses_a_tool_it_does_not_carry(tmp_path):
+    from executive.cell_builder import build_cell
+
+    dep = load_deployment(write(tmp_path, SIM + TOOLS.replace("[tools.gripper]", "[tools.probe]")))
+    with pytest.raises(ConfigError, match="tools: .*the sim arm carries the tools \\['suction', 'gripper'\\]"):
+        build_cell(dep, {"objects": 0})
+
+
+def test_keep_out_boxes_tilt_and_protective_stop_in_the_safety_section(tmp_path):
+    text = edit("max_speed = 1.0", 'max_speed = 1.0\nmax_tilt_deg = 80\nprotective_stop = "auto-resume"')
+    text += "\n[[safety.keep_out]]\nname = \"mast\"\nmin = [0.5, 0.5, 0.0]\nmax = [0.6, 0.6, 1.0]\n"
+    safety = load_deployment(write(tmp_path, text)).safety
+    assert safety.max_tilt_deg == 80 and safety.protective_stop == "auto-resume"
+    assert [(b.name, b.min, b.max) for b in safety.keep_out] == [("mast", (0.5, 0.5, 0.0), (0.6, 0.6, 1.0))]
+    assert load_deployment(DEFAULT_DEPLOYMENT).safety.protective_stop == "latch"
+    with pytest.raises(ConfigError, match="safety.protective_stop"):
+        load_deployment(write(tmp_path, edit("max_speed = 1.0", 'max_speed = 1.0\nprotective_stop = "ignore"')))
+    with pytest.raises(ConfigError, match=r"safety.keep_out\[0\]"):
+        load_deployment(write(tmp_path, SIM + "\n[[safety.keep_out]]\nmin = [1, 0, 0]\nmax = [0, 1, 1]\n"))

@@ -143,6 +143,9 @@ class ClosesOnNothing(ParallelGripper):
         super().__init__("gripper")
         self.closes = 0
 
+    def _full_opening(self):
+        return 0.11
+
     def _open(self, width):
         return GripperReading(0.11 if width is None else width, False, 0.0)
 
