@@ -13,7 +13,8 @@ MODULE PICKFIRST_SEARCH
 !//
 !// Install:
 !//  1. Load this module into the task that runs SERVER.mod (same task: the PERS
-!//     data below are SERVER.mod's own).
+!//     data below and clientSocket are SERVER.mod's own). SERVER.mod must have
+!//     open_abb PR #15 (its error handler sets reconnected := FALSE).
 !//  2. Name your contact sensor's digital input: replace diPickfirstContact below
 !//     (e.g. a vacuum switch, a compliance sensor, a force threshold output).
 !//  3. Add this case to SERVER.mod's "TEST instructionCode" block, e.g. after
@@ -27,14 +28,29 @@ MODULE PICKFIRST_SEARCH
 !//                 ok := SERVER_BAD_MSG;
 !//             ENDIF
 !//
-!// A motion error other than "no hit" (collision, limits) is raised to SERVER.mod,
-!// whose error handler closes the socket: the driver reports an arm fault.
+!// Errors never leave this procedure. SERVER.mod's main ERROR handler would
+!// close the sockets, wait for the next client and RETRY the call: a new SearchL
+!// to the old target as soon as any client connects, and its "40 1 ..." reply as
+!// the first bytes of that connection, answering nothing the client asked. So:
+!//  - ERR_WHLSEARCH (the target reached without an edge) is the reply hit 0;
+!//  - any other error (a motion error of SearchL: collision, limits, ...) closes
+!//    the client socket here and returns. SERVER.mod then sends nothing (it sends
+!//    only on a connected socket), the driver sees the drop during SearchL as an
+!//    arm fault, and SERVER.mod's next SocketReceive fails on the closed socket:
+!//    its handler listens again and RETRYs only that receive. The robot stays
+!//    where the error stopped it.
+!//  - pfSearchBusy marks a call as consumed before SearchL. Should an error
+!//    still escape (raised inside the error handler below), the RETRYed call
+!//    finds the mark, does not move, and closes the socket as above.
 !////////////////////////////////////////////////////////////////////////////////
 
 !// SERVER.mod's data (PERS of one name are one object in the task)
 PERS tooldata currentTool;
 PERS wobjdata currentWobj;
 PERS speeddata currentSpeed;
+
+!// TRUE from the start of a search until it has answered or failed
+LOCAL VAR bool pfSearchBusy := FALSE;
 
 PROC PickfirstSearch(num params{*}, INOUT string reply)
     VAR robtarget toPoint;
@@ -43,6 +59,12 @@ PROC PickfirstSearch(num params{*}, INOUT string reply)
     VAR jointtarget here;
     VAR num hit := 0;
 
+    IF pfSearchBusy THEN
+        !// SERVER.mod's RETRY of a search that failed: never move again
+        PfSearchFailed "retried after an error";
+        RETURN;
+    ENDIF
+    pfSearchBusy := TRUE;
     here := CJointT();
     toPoint := [[params{1},params{2},params{3}],
                 [params{4},params{5},params{6},params{7}],
@@ -65,13 +87,25 @@ PROC PickfirstSearch(num params{*}, INOUT string reply)
     reply := reply + NumToStr(stopPoint.rot.q2,4) + " ";
     reply := reply + NumToStr(stopPoint.rot.q3,4) + " ";
     reply := reply + NumToStr(stopPoint.rot.q4,4);
+    pfSearchBusy := FALSE;
 ERROR
     IF ERRNO = ERR_WHLSEARCH THEN
         !// no contact on the way: the robot is at toPoint; go on after SearchL
         hit := 0;
         TRYNEXT;
     ENDIF
-    RAISE;
+    !// never RAISE: SERVER.mod's handler would RETRY this call (see the header)
+    PfSearchFailed "SearchL error " + NumToStr(ERRNO,0);
+    RETURN;
+ENDPROC
+
+!// A search that cannot answer: drop the client (no reply; the driver reports an
+!// arm fault) and free the procedure for the next request. (TPWrite takes at most
+!// 80 characters: an error here would escape the handler.)
+LOCAL PROC PfSearchFailed(string why)
+    TPWrite "PICKFIRST_SEARCH: " + why + ", socket closed";
+    SocketClose clientSocket;
+    pfSearchBusy := FALSE;
 ENDPROC
 
 ENDMODULE

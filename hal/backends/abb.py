@@ -37,14 +37,17 @@ import threading
 import time
 from typing import Any, ClassVar
 
+import numpy as np
+
 from hal.actions import Action, ThreadAction
 from hal.backends import abb_protocol as proto
 from hal.backends.emulation import EMULATION_SECTION
-from hal.errors import DeviceDisconnected, DeviceTimeout, HalError, ProtocolError
+from hal.errors import DeviceDisconnected, DeviceTimeout, HalError, ProtectiveStop, ProtocolError, SafetyViolation
 from hal.interfaces import Arm, Health
 from hal.registry import BackendContext, Option
+from hal.kinematics import SerialArm, arm_model, matrix_pose, pose_matrix
 from hal.safety import SafetyEnvelope
-from hal.types import GuardedMoveResult, Pose
+from hal.types import GuardedMoveResult, Pose, ToolSpec
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +63,13 @@ def _frame(value: list | None, what: str) -> tuple[tuple[float, ...], tuple[floa
     if n < 1e-9:
         raise ValueError(f"{what}: {q} is not a quaternion")
     return tuple(v[:3]), tuple(x / n for x in q)
+
+
+def _base_in_cell(work_object: list | None) -> Pose:
+    """Where the robot's base stands in the cell frame: the inverse of the work object
+    (the cell frame as the base sees it)."""
+    pos, q = _frame(work_object, "work_object")
+    return matrix_pose(np.linalg.inv(pose_matrix(Pose.from_arrays(pos, q))))
 
 
 class AbbRapidArm(Arm):
@@ -82,6 +92,11 @@ class AbbRapidArm(Arm):
         "motion_timeout_scale": Option((int, float), 1.5, "motion timeout = scale x expected duration + margin"),
         "motion_timeout_margin": Option((int, float), 5.0, "seconds added to every motion timeout"),
         "reply_grace": Option((int, float), 0.002, "seconds to wait for the rest of a reply's last field"),
+        "model": Option(str, None, "arm model for checking joint motions (hal/kinematics.py: irb1600-1.45)"),
+        "dh": Option(list, None, "or the arm's DH table: [[a m, alpha deg, d m, theta offset deg], ...]"),
+        "joint_limits_deg": Option(list, None, "with dh: [[low, high], ...] per joint, degrees"),
+        "acceleration": Option((int, float), None, "TCP acceleration the controller's AccSet allows, m/s^2 "
+                                                   "(required when safety.max_acceleration is set)"),
     }
     SECTIONS: ClassVar[dict[str, dict[str, Option]]] = {"emulation": EMULATION_SECTION}
 
@@ -91,8 +106,13 @@ class AbbRapidArm(Arm):
                  orientation_speed: float = 180.0, zone: str = "fine", tool: list | None = None,
                  work_object: list | None = None, connect_timeout: float = 5.0, reply_timeout: float = 2.0,
                  motion_timeout_scale: float = 1.5, motion_timeout_margin: float = 5.0,
-                 reply_grace: float = 0.002, stop_port: int = 0) -> None:
+                 reply_grace: float = 0.002, stop_port: int = 0, model: str | None = None,
+                 dh: list | None = None, joint_limits_deg: list | None = None,
+                 acceleration: float | None = None) -> None:
         super().__init__(name, safety, speed)
+        self.kinematics = None if model is None and dh is None else SerialArm(
+            arm_model(model, dh, joint_limits_deg), _base_in_cell(work_object))
+        self.acceleration = None if acceleration is None else float(acceleration)
         self.host, self.port, self.logger_port = str(host), int(port), int(logger_port)
         self.stop_port = int(stop_port)
         self.home_pose_value = Pose.from_arrays(home, home_orientation)
@@ -100,6 +120,7 @@ class AbbRapidArm(Arm):
         proto.encode_set_zone(zone)  # validates the name
         self.zone = zone
         self.tool_frame = _frame(tool, "tool")
+        self._tool_option = tool is not None
         self.work_object = _frame(work_object, "work_object")
         self.connect_timeout = float(connect_timeout)
         self.reply_timeout = float(reply_timeout)
@@ -122,6 +143,12 @@ class AbbRapidArm(Arm):
 
     # -- lifecycle -----------------------------------------------------------------------
     def _on_configure(self) -> None:
+        limit = self.safety.max_acceleration
+        if limit is not None:  # SERVER.mod cannot set AccSet: the controller's setting is declared, and checked
+            if self.acceleration is None:
+                raise SafetyViolation(self.name, "configure", f"safety.max_acceleration is {limit} m/s^2 but the "
+                                      "arm's `acceleration` (what the controller's AccSet allows) is not declared")
+            self.safety.check_acceleration(self.name, "configure", self.acceleration)
         self._connect("configure")
         if self.logger_port:
             self._logger = _LoggerClient(self.name, self.host, self.logger_port, self.connect_timeout)
@@ -145,10 +172,22 @@ class AbbRapidArm(Arm):
     # -- transport -----------------------------------------------------------------------
     def _connect(self, operation: str) -> None:
         """Connect (retrying while SERVER.mod re-listens after a drop), then ping and send
-        the tool, work object, zone and speed."""
+        the tool, work object, zone and speed. Once, bytes that answer none of these requests
+        make it start afresh on a new connection: SERVER.mod's error handler RETRYs the
+        instruction a dropped client left (a MoveL stopped by a motion error, a reply it could
+        not send) when the next client connects, and sends that reply as its first bytes."""
+        with self._lock:
+            deadline = time.monotonic() + self.connect_timeout
+            try:
+                self._connect_once(operation, deadline)
+            except ProtocolError as exc:
+                log.warning("%s: %s: %s; connecting again (a reply SERVER.mod owed a previous "
+                            "connection?)", self.name, operation, exc)
+                self._connect_once(operation, deadline)
+
+    def _connect_once(self, operation: str, deadline: float) -> None:
         with self._lock:
             self._drop()
-            deadline = time.monotonic() + self.connect_timeout
             last: OSError | None = None
             while True:
                 try:
@@ -168,12 +207,33 @@ class AbbRapidArm(Arm):
             # the server may still be finishing with a previous client (SERVER.mod serves one at a time)
             first = max(self.reply_timeout, deadline - time.monotonic())
             self._transact(operation, proto.encode_ping(), proto.PING, first)
-            pos, q = proto.to_rapid(self.tool_frame[0], self.tool_frame[1])
-            self._transact(operation, proto.encode_set_tool(pos, q), proto.SET_TOOL, self.reply_timeout)
+            self._send_tool(operation, self.tool)  # after a reconnect: the tool that was active
             pos, q = proto.to_rapid(self.work_object[0], self.work_object[1])
             self._transact(operation, proto.encode_set_wobj(pos, q), proto.SET_WOBJ, self.reply_timeout)
             self._transact(operation, proto.encode_set_zone(self.zone), proto.SET_ZONE, self.reply_timeout)
             self._ensure_speed(operation, self._speed)
+
+    # -- tools ---------------------------------------------------------------------------
+    def _frame_of(self, tool: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The TCP of `tool` in the flange frame: its [tools.NAME] declaration, else the `tool` option."""
+        if tool in self._specs:
+            tcp = self._specs[tool].tcp
+            return tuple(tcp.position), tuple(tcp.orientation)
+        return self.tool_frame
+
+    def _send_tool(self, operation: str, tool: str) -> None:
+        pos, q = proto.to_rapid(*self._frame_of(tool))
+        self._transact(operation, proto.encode_set_tool(pos, q), proto.SET_TOOL, self.reply_timeout)
+
+    def _accept_tool(self, spec: ToolSpec) -> None:
+        if self._tool_option:
+            raise ValueError(f"{self.name}: the arm's `tool` option and [tools.{spec.name}] both give a TCP; "
+                             "with tools declared, give each its `tcp` there and drop the option")
+
+    def _set_tool(self, name: str) -> None:
+        """SERVER.mod's set tool (code 6): the TCP moves to the new tool's; nothing moves."""
+        with self._lock:
+            self._send_tool("set_tool", name)
 
     def _drop(self) -> None:
         if self._sock is not None:
@@ -249,11 +309,12 @@ class AbbRapidArm(Arm):
                                                            f"{exc}") from exc
         if not chunk:
             self._drop()
-            motion = name in ("MoveL", "MoveAbsJ", "SearchL")
-            why = (" while the motion ran: the controller drops the socket on a motion fault (collision, "
-                   "joint limit, emergency stop); see its event log, then recover()") if motion else ""
-            raise DeviceDisconnected(self.name, operation, f"the controller at {self.endpoint} closed the "
-                                                           f"connection during {name}{why}")
+            said = f"the controller at {self.endpoint} closed the connection during {name}"
+            if name in ("MoveL", "MoveAbsJ", "SearchL"):  # a motion error: a person must look first
+                raise ProtectiveStop(self.name, operation, f"{said} while the motion ran: the controller "
+                                     "drops the socket on a motion fault (collision, joint limit, emergency "
+                                     "stop); see its event log, acknowledge, then recover()")
+            raise DeviceDisconnected(self.name, operation, said)
         return chunk
 
     # -- commands ------------------------------------------------------------------------
@@ -307,10 +368,18 @@ class AbbRapidArm(Arm):
             return GuardedMoveResult(result.hit, stop, start.distance_to(stop))
 
     def start_move_joints(self, joints_rad: tuple[float, ...] | list[float], speed: float | None = None) -> Action[None]:
-        """Start a MoveAbsJ to six joint angles (radians). The envelope cannot check joint
-        targets without the arm's kinematics, so only the speed limit is enforced here."""
+        """Start a MoveAbsJ to six joint angles (radians). The whole joint path is checked
+        first: joint limits, and the TCP's curve (forward kinematics of `model` or `dh`)
+        against the envelope with the active tool and what it holds; without kinematics
+        a joint motion cannot be checked, and is refused."""
         v = self._speed if speed is None else float(speed)
         self.safety.check_speed(self.name, "move_joints", v)
+        if self.kinematics is None:
+            raise SafetyViolation(self.name, "move_joints", "the arm has no kinematics (devices.<arm>.model or dh): "
+                                                            "a joint motion's path cannot be checked")
+        arm = self.kinematics.with_tcp(Pose.from_arrays(*self._frame_of(self.tool)))
+        self.safety.check_joint_move(self.name, "move_joints", self.joints(), joints_rad, arm, self.body())
+        self._known = None
         joints = [math.degrees(j) for j in joints_rad]
 
         def run() -> None:

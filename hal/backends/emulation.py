@@ -39,6 +39,7 @@ EMULATION_SECTION: dict[str, Option] = {
 }
 
 WORLD_LOCK_KEY = "sim.world.lock"
+ROLES_KEY = "emulation.roles"  # device name -> role, for the starters that need the deployment's roles
 RUNNING_KEY = "emulation.running"
 LOOPBACK = {"127.0.0.1", "localhost"}
 
@@ -63,7 +64,8 @@ def _start_abb(name: str, options: dict[str, Any], context: BackendContext, sect
     emulator = AbbServerEmulator(shared_world(context), lock, host, port,
                                  logger_port if (logger_port or not fixed) else None,
                                  float(section.get("logger_period", 0.1)), name=f"{name}-emulator",
-                                 stop_port=(stop_port if fixed else 0) if stop_port else None)
+                                 stop_port=(stop_port if fixed else 0) if stop_port else None,
+                                 tools=_sim_tools(context))
     emulator.start()
     overrides: dict[str, Any] = {"host": host, "port": emulator.port}
     if options.get("logger_port", 5001):
@@ -71,6 +73,19 @@ def _start_abb(name: str, options: dict[str, Any], context: BackendContext, sect
     if stop_port:
         overrides["stop_port"] = emulator.stop_port
     return emulator, overrides
+
+
+def _sim_tools(context: BackendContext) -> dict[str, list[float]]:
+    """The world's tools ("suction", "gripper") by the TCP the deployment declares for the tool
+    carrying the cell's suction cup or jaws: a set tool to that TCP changes the world's tool."""
+    roles = context.shared(ROLES_KEY, dict)
+    out = {}
+    for spec in context.tools:
+        role = roles.get(spec.device) if spec.device is not None else None
+        sim_name = role if role in ("suction", "gripper") else spec.name
+        if sim_name in ("suction", "gripper"):
+            out[sim_name] = [*spec.tcp.position, *spec.tcp.orientation]
+    return out
 
 
 def _scale_location(name: str, context: BackendContext) -> str:
@@ -195,6 +210,7 @@ def prepare(context: BackendContext, devices: dict[str, tuple[str, str, dict[str
             known = ", ".join(f"{r}.{b}" for r, b in sorted(EMULATORS))
             raise ValueError(f"emulation.devices: device {n!r} ({role}.{backend}) has no emulator "
                              f"(there are: {known})")
+    context.shared(ROLES_KEY, dict).update({n: role for n, (role, _, _) in devices.items()})
     lock = _world_lock(context)
     table = running(context)
     overrides: dict[str, dict[str, Any]] = {}

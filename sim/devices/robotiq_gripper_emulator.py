@@ -17,6 +17,7 @@ Start: ``RobotiqGripperEmulator(model).start()``; open ``emulator.url`` with pys
 """
 from __future__ import annotations
 
+import threading
 import time
 from typing import Protocol
 
@@ -62,6 +63,7 @@ class RobotiqGripperEmulator(RobotiqRegisterSlave):
         self._pending_goto = False
         self._position = self.open_position
         self._motion: tuple[float, float, int, int, bool, bool] | None = None  # t0, t1, p0, p1, hit, closing
+        self._stroke: tuple[threading.Event, dict, int] | None = None  # the model's stroke while it runs
 
     # -- geometry ---------------------------------------------------------------------
     def width_of(self, position: int) -> float:
@@ -79,22 +81,49 @@ class RobotiqGripperEmulator(RobotiqRegisterSlave):
         return self._activation_t is not None and now - self._activation_t >= self.activation_s
 
     def _start_motion(self, now: float) -> None:
+        """The model moves the fingers in a thread of its own (a simulated stroke takes
+        physics steps): the request is answered at once, and the status says "moving"
+        until the stroke is done and `motion_s` has passed, as the device's would."""
         target = self.output[3]
         force = self.output[5] / 255.0
         p0 = self._position_at(now)
-        width, hit = self.model.move(self.width_of(target), force)
-        p1 = self.position_of(width) if hit else target
-        self._motion = (now, now + self.motion_s, p0, p1, hit, p1 > p0 or target > p0)
+        stroke: dict = {}
+        done = threading.Event()
+
+        def move() -> None:
+            try:
+                stroke["result"] = self.model.move(self.width_of(target), force)
+            finally:
+                done.set()
+
+        threading.Thread(target=move, name="robotiq-stroke", daemon=True).start()
+        self._stroke = (done, stroke, target)
+        self._motion = (now, now + self.motion_s, p0, target, False, target > p0)
         self._pending_goto = False
+
+    def _settle_stroke(self, now: float) -> bool:
+        """Fold a finished stroke into the motion; False while the model still moves."""
+        if self._stroke is None:
+            return True
+        done, stroke, target = self._stroke
+        if not done.is_set():
+            return False
+        self._stroke = None
+        width, hit = stroke.get("result", (self.width_of(target), False))
+        if self._motion is not None:
+            t0, t1, p0, _, _, closing = self._motion
+            p1 = self.position_of(width) if hit else target
+            self._motion = (t0, max(t1, now), p0, p1, hit, p1 > p0 or closing)
+        return True
 
     def _position_at(self, now: float) -> int:
         if self._motion is None:
             return self._position
         t0, t1, p0, p1, _, _ = self._motion
-        if now >= t1:
+        if now >= t1 and self._stroke is None:
             self._position = p1
             return p1
-        return int(round(p0 + (p1 - p0) * (now - t0) / (t1 - t0)))
+        return int(round(p0 + (p1 - p0) * min(1.0, (now - t0) / max(t1 - t0, 1e-9))))
 
     def _tick(self, now: float) -> None:
         if self._pending_goto and self._activated(now):
@@ -131,12 +160,13 @@ class RobotiqGripperEmulator(RobotiqRegisterSlave):
     def status_bytes(self, now: float | None = None) -> bytes:
         now = time.monotonic() if now is None else now
         self._tick(now)
+        settled = self._settle_stroke(now)
         sta = 0 if not self.rACT else (3 if self._activated(now) else 1)
         obj = 0
         moving = False
         if self.rGTO and self._motion is not None:
             t0, t1, p0, p1, hit, closing = self._motion
-            moving = now < t1
+            moving = now < t1 or not settled
             obj = 0 if moving else ((2 if closing else 1) if hit else 3)
         elif self.rGTO and sta == 3:
             obj = 3

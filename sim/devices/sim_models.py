@@ -78,8 +78,13 @@ class SimSuctionModel:
 
 
 class SimGripperModel:
-    """Jaws for `RobotiqGripperEmulator`. The effector has no jaws yet: a simple state,
-    with an optional object of `object_width` metres between the fingers."""
+    """Jaws for `RobotiqGripperEmulator`: the world's parallel jaws (sim/jaws.py), which the
+    arm carries when its tool is "gripper". A target at (or near) zero closes them with
+    force until they stop, on an object or fully; any other target opens or closes them
+    to that width. Without a world (tests of the emulator alone): a simple state, with an
+    optional object of `object_width` metres between the fingers."""
+
+    CLOSE_BELOW = 0.002  # metres: a target this narrow is "close on whatever is there"
 
     def __init__(self, world: SimWorld | None = None, object_width: float | None = None) -> None:
         self.world = world
@@ -87,10 +92,19 @@ class SimGripperModel:
         self.width = float("inf")
 
     def move(self, target_width: float, force: float) -> tuple[float, bool]:
-        lock = world_lock(self.world) if self.world is not None else threading.RLock()
-        with lock:
+        if self.world is None:
             start, self.width = self.width, float(target_width)
             if self.object_width is not None and target_width < self.object_width <= start + 1e-9:
                 self.width = float(self.object_width)
                 return self.width, True
             return self.width, False
+        from sim.pb import run_to_end
+
+        with world_lock(self.world):
+            jaws = self.world.jaws
+            if target_width <= self.CLOSE_BELOW:
+                reading = run_to_end(jaws.close_steps())
+                self.world.note_picked()
+                return float(reading.width), bool(reading.object_detected)
+            reading = run_to_end(jaws.open_steps(min(float(target_width), jaws.max_width)))
+            return float(reading.width), False

@@ -29,7 +29,9 @@ def test_emulated_stow_matches_the_sim_run(tmp_path):
     assert emu["status"] == sim["status"] == "finished: source is empty"
     assert emu["objects_stowed"] == sim["objects_stowed"] == 3
     assert emu["recognition_correct"] == sim["recognition_correct"]
-    assert emu["faults"] == 0
+    faults = [(e.get("device"), e.get("operation"), e.get("detail"))
+              for e in read_trace(tmp_path / "emu" / "trace.jsonl") if e.get("type") == "fault"]
+    assert emu["faults"] == 0, faults
     # the wire rounds targets to 0.1 mm and 1e-5 (open_abb's formats) and poses to 0.01 mm and 1e-3
     # (SERVER.mod's NumToStr): contact physics may then differ in an attempt, the outcome does not
     emu_attempts, sim_attempts = attempts(tmp_path / "emu"), attempts(tmp_path / "sim")
@@ -38,7 +40,9 @@ def test_emulated_stow_matches_the_sim_run(tmp_path):
 
 
 def test_cli_emulated_run(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "executive.cli", "run", "--deployment", str(EMULATED),
+    # the blob world: the CLI's path through emulation is under test here, not how well ARC items are picked
+    proc = subprocess.run([sys.executable, "-m", "executive.cli", "run", "--deployment",
+                           str(blob_deployment(EMULATED, tmp_path)),
                            "--seed", "3", "--objects", "2", "--runs-dir", str(tmp_path), "--quiet"],
                           capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr

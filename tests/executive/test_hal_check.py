@@ -80,4 +80,10 @@ def test_the_real_cell_example_configures_the_abb_driver():
     options = _Reader(Path("arc-cell.example.toml")).options(arm, AbbRapidArm.OPTIONS, "devices.arm")
     dev = AbbRapidArm("arm", SafetyEnvelope(max_speed=0.5), **options)
     assert dev.endpoint == "192.168.125.1:5000" and dev.logger_port == 5001
-    assert dev.tool_frame[0] == (0.0, 0.0, 0.32)
+    # its tools come from [tools.*]: the cup first (active after configure), then the jaws
+    from executive.config import load_deployment
+
+    dev.declare_tools(load_deployment(ROOT / "deployments" / "arc-cell.example.toml").tools)
+    assert dev.tools() == ("suction", "gripper") and dev.tool == "suction"
+    assert dev._frame_of("suction")[0] == (0.0, 0.0, 0.32) and dev._frame_of("gripper")[0] == (0.0, 0.0, 0.24)
+    assert dev.tool_spec("gripper").device == "gripper" and dev.kinematics is not None

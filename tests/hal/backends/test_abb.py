@@ -19,10 +19,10 @@ from hypothesis import strategies as st
 
 from hal.backends import abb_protocol as proto
 from hal.backends.abb import AbbRapidArm
-from hal.errors import DeviceDisconnected, DeviceTimeout, ProtocolError, SafetyViolation
+from hal.errors import DeviceDisconnected, DeviceTimeout, ProtectiveStop, ProtocolError, SafetyViolation
 from hal.interfaces import LifecycleState
 from hal.safety import SafetyEnvelope, WorkspaceBox
-from hal.types import Pose
+from hal.types import Pose, ToolSpec
 
 DOWN = (1.0, 0.0, 0.0, 0.0)  # HAL xyzw: tool axis pointing down
 
@@ -158,10 +158,12 @@ def test_fuzz_logger_stream(raw):
 # -- the driver against a scripted controller ---------------------------------------------------
 class FakeController:
     """A TCP server answering each '#'-terminated request with `script(request) -> reply bytes
-    | None (no reply) | "drop" (close the socket)`; records every request."""
+    | None (no reply) | "drop" (close the socket)`; records every request. `greeting(n)`: bytes
+    to send unasked when the n-th connection (from 1) is accepted, or None."""
 
-    def __init__(self, script):
+    def __init__(self, script, greeting=None):
         self.script = script
+        self.greeting = greeting or (lambda n: None)
         self.requests: list[bytes] = []
         self.server = socket.socket()
         self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -183,6 +185,9 @@ class FakeController:
             self.accepted += 1
             conn.settimeout(0.1)
             buf = b""
+            hello = self.greeting(self.accepted)
+            if hello:
+                conn.sendall(hello)
             with conn:
                 while not self._stop.is_set():
                     try:
@@ -204,7 +209,11 @@ class FakeController:
                             dropped = True
                             break
                         if answer is not None:
-                            conn.sendall(answer)
+                            try:
+                                conn.sendall(answer)
+                            except OSError:  # the client went away
+                                dropped = True
+                                break
                     if dropped:
                         break
 
@@ -234,8 +243,8 @@ def standard(pose=b"600.00 0.00 550.00 0.000 1.000 0.000 0.000"):
 def controller():
     made = []
 
-    def make(script=None):
-        c = FakeController(script or standard())
+    def make(script=None, greeting=None):
+        c = FakeController(script or standard(), greeting)
         made.append(c)
         return c
     yield make
@@ -266,8 +275,10 @@ def test_configure_sends_ping_tool_wobj_zone_speed_then_moves_in_mm(controller):
     ]
     del ctrl.requests[:]
     reached = arm.move_to(Pose((0.5, -0.1, 0.3), DOWN))
-    assert ctrl.requests == [b"03 #", b"01 +00500.0 -00100.0 +00300.0 +0.00000 +1.00000 +0.00000 +0.00000 #",
-                             b"03 #"]
+    # where the arm is (the safety layer checks the path from there), the start of the
+    # motion's timeout, the move, where it ended
+    assert ctrl.requests == [b"03 #", b"03 #",
+                             b"01 +00500.0 -00100.0 +00300.0 +0.00000 +1.00000 +0.00000 +0.00000 #", b"03 #"]
     assert reached.position == (0.6, 0.0, 0.55)  # what the controller reported
     del ctrl.requests[:]
     result = arm.guarded_move(Pose((0.6, 0.0, 0.0), DOWN), speed=0.05)
@@ -333,14 +344,38 @@ def test_socket_dropped_during_a_motion_is_a_clear_arm_fault(controller):
     arm = arm_for(ctrl)
     arm.configure()
     arm.activate()
-    with pytest.raises(DeviceDisconnected, match="closed the connection during MoveL while the motion ran: "
-                                                 "the controller drops the socket on a motion fault"):
+    # a collision or an e-stop as far as the driver can tell: a protective stop, which latches the cell
+    with pytest.raises(ProtectiveStop, match="closed the connection during MoveL while the motion ran: "
+                                             "the controller drops the socket on a motion fault"):
         arm.move_to(Pose((0.6, 0.0, 0.5), DOWN))
     assert arm.state is LifecycleState.FAULT
     assert "motion fault" in arm.health().detail
     arm.recover()
     assert arm.state is LifecycleState.ACTIVE
     arm.close()
+
+
+def test_a_reply_owed_to_a_previous_connection_is_skipped_by_connecting_again(controller, caplog):
+    """SERVER.mod's error handler RETRYs what a dropped client left (here a SearchL) when the next
+    client connects and sends its reply first: the driver connects once more."""
+    stray = b"40 1 0 600.00 0.00 42.50 0.0000 1.0000 0.0000 0.0000"
+    ctrl = controller(greeting=lambda n: stray if n == 1 else None)
+    arm = arm_for(ctrl)
+    with caplog.at_level("WARNING", logger="hal.backends.abb"):
+        arm.configure()
+    arm.activate()
+    assert arm.state is LifecycleState.ACTIVE and ctrl.accepted == 2
+    assert "connecting again" in caplog.text
+    assert arm.pose().position == (0.6, 0.0, 0.55)
+    arm.close()
+
+
+def test_stray_bytes_on_every_connection_are_a_protocol_error_after_one_retry(controller):
+    ctrl = controller(greeting=lambda n: b"1 1 ")
+    arm = arm_for(ctrl)
+    with pytest.raises(ProtocolError, match="arm: configure: reply .* does not start with the code 0"):
+        arm.configure()
+    assert ctrl.accepted == 2
 
 
 def test_garbage_is_a_protocol_error_and_the_next_command_reconnects(controller):
@@ -403,3 +438,86 @@ def test_no_controller_is_a_disconnected_error_naming_the_address():
 def test_registered_as_arm_abb():
     from hal import registry
     assert registry.lookup("arm", "abb") is AbbRapidArm
+
+
+# -- tools, joint motions, acceleration, protective stops (issue 15) -------------------------
+
+CUP = ToolSpec("cup", "suction", Pose((0.0, 0.0, 0.32)))
+JAWS = ToolSpec("jaws", "gripper", Pose((0.0, 0.0, 0.24), (0.0, 0.0, 0.7071068, 0.7071068)))
+
+
+def test_declared_tools_are_sent_with_set_tool_and_survive_a_reconnect(controller):
+    ctrl = controller()
+    arm = arm_for(ctrl)
+    arm.declare_tools([CUP, JAWS])
+    arm.configure()
+    arm.activate()
+    assert arm.tools() == ("cup", "jaws") and arm.tool == "cup"
+    assert b"06 +00000.0 +00000.0 +00320.0 +1.00000 +0.00000 +0.00000 +0.00000 #" in ctrl.requests
+    del ctrl.requests[:]
+    arm.set_tool("jaws")
+    assert ctrl.requests == [b"06 +00000.0 +00000.0 +00240.0 +0.70711 +0.00000 +0.00000 +0.70711 #"]
+    assert arm.tool == "jaws"
+    arm.recover()  # a new connection: the jaws' TCP again, not the first tool's
+    assert [r for r in ctrl.requests if r.startswith(b"06")][-1].startswith(b"06 +00000.0 +00000.0 +00240.0")
+    arm.close()
+
+
+def test_the_tool_option_and_declared_tools_do_not_mix(controller):
+    arm = arm_for(controller(), tool=[0.0, 0.0, 0.3, 0.0, 0.0, 0.0, 1.0])
+    with pytest.raises(ValueError, match="both give a TCP"):
+        arm.declare_tools([CUP])
+
+
+def big_cell(**kw) -> SafetyEnvelope:
+    return SafetyEnvelope((WorkspaceBox("reach", (-2, -2, -1), (2, 2, 2)),), max_speed=1.0, **kw)
+
+
+def test_joint_motions_are_checked_through_the_arms_kinematics_before_any_byte(controller):
+    ctrl = controller()
+    arm = AbbRapidArm("arm", big_cell(), host="127.0.0.1", port=ctrl.port, logger_port=0, reply_timeout=0.5,
+                      connect_timeout=1.0, model="irb1600-1.45")
+    arm.configure()
+    arm.activate()
+    del ctrl.requests[:]
+    with pytest.raises(SafetyViolation, match=r"joint 5 target 120.0 deg is outside its limits"):
+        arm.move_joints([0, 0, 0, 0, math.radians(120), 0])
+    assert not any(r.startswith(b"02") for r in ctrl.requests)
+    arm.move_joints([0.1, 0, 0, 0, math.radians(90), 0])
+    assert b"02 +0005.73 +0000.00 +0000.00 +0000.00 +0090.00 +0000.00 #" in ctrl.requests
+    arm.close()
+
+
+def test_without_kinematics_a_joint_motion_is_refused(controller):
+    arm = arm_for(controller())
+    arm.configure()
+    arm.activate()
+    with pytest.raises(SafetyViolation, match="no kinematics"):
+        arm.move_joints([0, 0, 0, 0, 0, 0])
+    arm.close()
+
+
+def test_an_acceleration_limit_needs_the_controllers_accset_declared(controller):
+    ctrl = controller()
+    for accel, match in [(None, "is not declared"), (3.0, "exceeds the limit 2.00")]:
+        arm = AbbRapidArm("arm", big_cell(max_acceleration=2.0), host="127.0.0.1", port=ctrl.port, logger_port=0,
+                          acceleration=accel)
+        with pytest.raises(SafetyViolation, match=match):
+            arm.configure()
+    assert ctrl.requests == []  # refused before connecting
+    arm = AbbRapidArm("arm", big_cell(max_acceleration=2.0), host="127.0.0.1", port=ctrl.port, logger_port=0,
+                      acceleration=1.5, reply_timeout=0.5)
+    arm.configure()
+    arm.close()
+
+
+def test_a_socket_dropped_during_a_query_is_no_protective_stop(controller):
+    ok = standard()
+    ctrl = controller(lambda m: "drop" if m.startswith(b"03") else ok(m))
+    arm = arm_for(ctrl)
+    arm.configure()
+    arm.activate()
+    with pytest.raises(DeviceDisconnected, match="closed the connection during") as info:
+        arm.pose()
+    assert not isinstance(info.value, ProtectiveStop)
+    arm.close()

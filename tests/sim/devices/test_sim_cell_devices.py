@@ -107,8 +107,29 @@ def test_canopen_driver_reads_the_totes_mass(cube_world):
 
 
 def test_robotiq_driver_on_the_gripper_model(cube_world):
+    # the world's jaws over the 5 cm cube: the driver's close stops on it, the world's physics decides
     world = cube_world()
-    em = RobotiqGripperEmulator(SimGripperModel(world, object_width=0.05), motion_s=0.01).start()
+    jaws = world.jaws
+    down = (1.0, 0.0, 0.0, 0.0)
+    jaws.teleport((0.0, 0.0, 0.3), down)
+    jaws.open(steps=120)
+    jaws.move((0.0, 0.0, 0.035), down, 0.3, False)
+    em = RobotiqGripperEmulator(SimGripperModel(world), max_width=jaws.max_width, motion_s=0.01).start()
+    g = started(RobotiqGripper("gripper", em.url, timeout=0.5, max_width=jaws.max_width))
+    try:
+        r = g.close_jaws()
+        assert r.object_detected and r.width == pytest.approx(0.05, abs=0.004)
+        assert jaws.between_fingers() == [world.body_of("cube")]
+        r = g.open()
+        assert not r.object_detected and r.width == pytest.approx(jaws.max_width, abs=0.001)
+        assert jaws.width() == pytest.approx(jaws.max_width, abs=0.003)
+    finally:
+        g.close()
+        em.stop()
+
+
+def test_robotiq_driver_on_the_state_model_without_a_world():
+    em = RobotiqGripperEmulator(SimGripperModel(None, object_width=0.05), motion_s=0.01).start()
     g = started(RobotiqGripper("gripper", em.url, timeout=0.5))
     try:
         r = g.close_jaws()
