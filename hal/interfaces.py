@@ -268,10 +268,11 @@ class Arm(Device):
     def held_extent(self) -> BodyBox | None:
         return self._held
 
-    def body(self, guarded: bool = False) -> Body:
-        """The moving body the safety checks: the active tool's box and the held object's,
-        except in a guarded move, which is meant to end where what is held touches down."""
-        spec = self.tool_spec()
+    def body(self, guarded: bool = False, tool: str | None = None) -> Body:
+        """The moving body the safety checks: the tool's box (the active one's by default) and
+        the held object's, except in a guarded move, which is meant to end where what is held
+        touches down."""
+        spec = self.tool_spec(tool)
         body = Body(() if spec.extent is None else (tool_box(spec.extent),))
         return body if guarded else body.with_box(self._held)
 
@@ -293,14 +294,15 @@ class Arm(Device):
         return self._call("joints", self._joints)
 
     def check_path(self, waypoints: Sequence[Pose], speed: float | None = None, operation: str = "move_to",
-                   from_here: bool = True) -> None:
+                   from_here: bool = True, tool: str | None = None) -> None:
         """Raise SafetyViolation unless the straight moves through `waypoints` (from where the
-        arm is, or from the first waypoint) stay in the envelope, with the active tool and
-        what it holds: what a planner asks before it commits to a candidate."""
+        arm is, or from the first waypoint) stay in the envelope, with `tool` (the active one
+        by default) and what it holds: what a planner asks before it commits to a candidate."""
         v = self._speed if speed is None else float(speed)
         start = self._start_pose() if from_here else None
+        body = self.body(operation == "guarded_move", tool)
         for target in waypoints:
-            self.safety.check_move(self.name, operation, target, v, start, self.body(operation == "guarded_move"))
+            self.safety.check_move(self.name, operation, target, v, start, body)
             start = target
 
     def start_move_to(self, target: Pose, speed: float | None = None) -> Action[Pose]:

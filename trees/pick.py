@@ -13,7 +13,7 @@ from perception.surface_colour import patch_colour
 from trees.base import TaskBehaviour
 from trees.motion import above, pose_along
 from trees.primitives import LEAK, PRIMITIVES, Outcome, Place, overshoot_above_floor, suction_axis
-from trees.tools import GRIPPER_TOOL, holding, lower_and_release, stop_holding
+from trees.tools import GRIPPER_TOOL, holding, lower_and_release, stop_holding, tool_for
 
 __all__ = ["Pick", "SelectProposal", "PickWithPrimitives", "lift", "approach_axis", "overshoot_above_floor"]
 
@@ -151,7 +151,7 @@ class PickWithPrimitives(TaskBehaviour):
         arm, motion = self.task.cell.arm, self.task.motion_settings()
         try:
             arm.check_path(primitive.waypoints(proposal, motion, place), motion.approach_speed, "guarded_move",
-                           from_here=False)
+                           from_here=False, tool=tool_for(self.task.cell, primitive.tool))
         except SafetyViolation as exc:
             self.task.planner.reject(proposal, f"unsafe: {exc.detail}")
             self.task.emit("rejected", primitive=proposal.primitive, reason=exc.detail,

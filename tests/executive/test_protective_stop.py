@@ -3,6 +3,7 @@ nothing moves until an operator acknowledges it (`pickfirst control RUN_DIR ack`
 the real driver and its emulated controller."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -65,8 +66,24 @@ class CollideThenAck(RunControl):
         return super().poll()
 
 
-def run(tmp_path: Path, control_for, extra: str = "", objects: int = 2) -> tuple[dict, object]:
-    dep = load_deployment(blob_deployment(EMULATED, tmp_path, extra=extra))
+def suction_only(text: str) -> str:
+    """The emulated cell without its jaws: the latch is under test here, and the cup's picks
+    of the blob world are the same from run to run (the jaws' are not, between the
+    emulators' threads)."""
+    text = re.sub(r"\[tools\.gripper\].*?(?=\n\[)", "", text, flags=re.S)
+    text = re.sub(r"\[devices\.gripper\].*?(?=\n\[)", "", text, flags=re.S)
+    return text.replace('"suction", "gripper", "tote_scale"', '"suction", "tote_scale"')
+
+
+def emulated_copy(tmp_path: Path, text: str | None = None) -> Path:
+    source = tmp_path / "emulated-cup.toml"
+    source.write_text(suction_only(text if text is not None else EMULATED.read_text()))
+    return blob_deployment(source, tmp_path)
+
+
+def run(tmp_path: Path, control_for, objects: int = 2) -> tuple[dict, object]:
+    dep = load_deployment(emulated_copy(tmp_path))
+    assert "gripper" not in dep.devices
     run_dir = tmp_path / "runs" / "r"
     summary = run_task(dep, RunOptions(seed=3, objects=objects, runs_dir=tmp_path / "runs", run_id="r",
                                        control=control_for(run_dir)), lambda line: None)
@@ -112,9 +129,7 @@ def test_a_stop_while_latched_ends_the_run_without_moving(tmp_path, emulators):
 def test_auto_resume_is_a_deployment_choice(tmp_path, emulators):
     text = EMULATED.read_text().replace('max_speed = 1.0        # m/s at the tool centre point',
                                         'max_speed = 1.0\nprotective_stop = "auto-resume"')
-    source = tmp_path / "emulated-auto.toml"
-    source.write_text(text)
-    dep = load_deployment(blob_deployment(source, tmp_path))
+    dep = load_deployment(emulated_copy(tmp_path, text))
     assert dep.safety.protective_stop == "auto-resume"
     run_dir = tmp_path / "runs" / "r"
     summary = run_task(dep, RunOptions(seed=3, objects=2, runs_dir=tmp_path / "runs", run_id="r",

@@ -53,6 +53,9 @@ def test_alternatives_are_tried_in_order_until_one_seals(scripted):
     assert task.planner.suppressed(proposals[0]) and not task.planner.suppressed(proposals[2])
     # the first alternative's vacuum was switched off again before moving on
     assert task.cell.suction.calls == ["on", "off", "on"]
+    # lifted: the safety layer now keeps the held object clear, 3 cm deep (it met the tool 3 cm above the floor)
+    held = task.cell.arm.held_extent
+    assert held is not None and held.max[2] == pytest.approx(0.03) and held.max[0] == pytest.approx(0.04)
 
 
 def test_no_seal_anywhere_fails_with_each_reason(scripted):
