@@ -16,6 +16,7 @@ BENCHMARKS = [
     [sys.executable, str(HERE / "bench_suction.py")],
     [sys.executable, str(HERE / "bench_grasp.py")],
     [sys.executable, str(HERE / "bench_recognition.py")],
+    [sys.executable, str(HERE / "bench_affordance_fcn.py")],
     [sys.executable, "-m", "bench.trace_overhead"],
 ]
 

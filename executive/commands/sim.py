@@ -4,7 +4,7 @@
     pickfirst sim prepare-items [--items DIR] [--quiet]
 
     pickfirst sim datagen --out DIR [--scenes N] [--seed S] [--workers K] [--split train|test|both]
-                          [--objects N] [--suction-trials N] [--grasp-trials N] [--label-radius PX]
+                          [--objects N] [--suction-trials N] [--grasp-trials N] [--label-radius PX] [--seal-stride PX]
                           [--porous-fraction F] [--depth-noise M] [--overwrite] [--quiet]
 
 The scenes, views and labels are made by `sim.datagen` (docs/datagen.md); this command
@@ -65,6 +65,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     help="parallel-jaw attempts per scene (default 40)")
     dg.add_argument("--label-radius", type=non_negative_int, default=2,
                     help="pixels around a suction attempt that take its verdict (default 2; 0 = its pixel only)")
+    dg.add_argument("--seal-stride", type=non_negative_int, default=4,
+                    help="dense seal-model suction labels every PX pixels, in label-seal/ (default 4; 0 = none)")
     dg.add_argument("--porous-fraction", type=fraction, default=0.1, help="porous objects (default 0.1)")
     dg.add_argument("--depth-noise", type=non_negative_float, default=0.0,
                     help="std dev of rendered depth, metres (default 0)")
@@ -112,7 +114,8 @@ def cmd_datagen(args: argparse.Namespace) -> int:
     try:
         config = datagen.DatagenConfig(objects=args.objects, suction_trials=args.suction_trials,
                                        grasp_trials=args.grasp_trials, label_radius_px=args.label_radius,
-                                       porous_fraction=args.porous_fraction, depth_noise=args.depth_noise)
+                                       seal_label_stride=args.seal_stride, porous_fraction=args.porous_fraction,
+                                       depth_noise=args.depth_noise)
     except ValueError as exc:
         print(f"pickfirst: sim datagen: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -1,7 +1,7 @@
 """ResNet trunks with torchvision's parameter names, at any width.
 
 The names (`conv1`, `bn1`, `layer1.0.conv1`, `layer2.0.downsample.0`, `fc`, ...) are
-torchvision's, so `load_state_dict_file` takes an ImageNet `resnet18/34/50` state_dict a
+torchvision's, so `load_state_dict_file` takes an ImageNet `resnet18/34/50/101` state_dict a
 lab saved elsewhere (`torch.save(torchvision.models.resnet50(weights=...).state_dict(),
 FILE)`): nothing is downloaded here. `width` scales every layer's channels (64 =
 torchvision's; the small models pickfirst trains and commits use 16, a 16th of the
@@ -14,7 +14,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-DEPTHS = {18: ("basic", (2, 2, 2, 2)), 34: ("basic", (3, 4, 6, 3)), 50: ("bottleneck", (3, 4, 6, 3))}
+DEPTHS = {18: ("basic", (2, 2, 2, 2)), 34: ("basic", (3, 4, 6, 3)), 50: ("bottleneck", (3, 4, 6, 3)),
+          101: ("bottleneck", (3, 4, 23, 3))}
 TORCHVISION_WIDTH = 64
 
 
@@ -108,10 +109,14 @@ class ResNet(nn.Module):
                 nn.init.ones_(m.weight)
                 nn.init.zeros_(m.bias)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """The last feature map (batch, `feature_dim`, H / 32, W / 32): what a fully
+        convolutional network builds on (perception/nets/affordance.py)."""
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
-        x = self.layer4(self.layer3(self.layer2(self.layer1(x))))
-        return torch.flatten(self.avgpool(x), 1)
+        return self.layer4(self.layer3(self.layer2(self.layer1(x))))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.flatten(self.avgpool(self.features(x)), 1)
 
 
 

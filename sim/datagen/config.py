@@ -34,6 +34,7 @@ class DatagenConfig:
     suction_trials: int = 100  # suction attempts per view
     grasp_trials: int = 40  # parallel-jaw attempts per scene
     label_radius_px: int = 2  # a suction verdict is painted on its pixel's disc of this radius (same object)
+    seal_label_stride: int = 4  # dense seal-model labels every this many pixels (label-seal/); 0: none
     porous_fraction: float = 0.1
     depth_noise: float = 0.0  # std dev of the rendered depth, metres
     scale_range: tuple[float, float] = (0.6, 1.0)
@@ -43,7 +44,7 @@ class DatagenConfig:
     grasp_width: float = 0.11  # jaw opening of every grasp trial, metres (fully open)
 
     def __post_init__(self) -> None:
-        for name in ("objects", "suction_trials", "grasp_trials", "label_radius_px"):
+        for name in ("objects", "suction_trials", "grasp_trials", "label_radius_px", "seal_label_stride"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.objects > POOL_SIZE:

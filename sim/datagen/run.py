@@ -20,9 +20,9 @@ import numpy as np
 from sim.datagen.config import BIN, SPLIT_POOL, SPLITS, DatagenConfig, SceneJob, scene_jobs
 from sim.datagen.grasp_trials import run_grasp_trials
 from sim.datagen.scene import build_scene
-from sim.datagen.suction_trials import label_image, run_suction_trials
+from sim.datagen.suction_trials import label_image, run_suction_trials, seal_labels
 from sim.datagen.writer import (FORMAT, SCENE_FOLDERS, SCENE_LIST, VIEW_FOLDERS, update_dataset_file, write_json,
-                                write_scene_list, write_view)
+                                write_label, write_scene_list, write_view)
 from sim.objects import pool_indices
 from sim.pb import p
 
@@ -74,6 +74,8 @@ def generate_scene(job: SceneJob) -> SceneSummary:
             sample = f"{sid}-{i}"
             write_view(split_dir, sample, cap.color, cap.depth, cap.background_color, cap.background_depth,
                        cap.K, cap.cam_to_world, label_image(cap, trials, cfg.label_radius_px))
+            if cfg.seal_label_stride:
+                write_label(split_dir / "label-seal" / f"{sample}.png", seal_labels(scene, i, cfg.seal_label_stride))
             views.append({"sample": sample, "camera": cap.camera})
             suction += [{"sample": sample, "pixel": list(t.pixel), "point": t.point, "normal": t.normal,
                          "good": t.good, "reason": t.reason, "object": names[t.body]} for t in trials]

@@ -12,6 +12,12 @@ tool cannot even start its approach there: it would be inside something), "other
 Pixels are sampled without looking at any prediction: a grid of stride 2r + 1 with a
 random offset, kept where the segmentation shows an object, then a random subset.
 Every trial starts from the settled scene (pybullet restoreState).
+
+Dense labels (`seal_labels`): the seal model alone evaluated every `stride` pixels over
+the whole view (no approach, no lift), so that whatever pixel a method ranks first has a
+label: the ARC format again (0 bad, 128 good, 255 neither: no object, or no reading).
+They say what the cup's lip makes of the surface, not whether the tool could get there
+or the object would stay on it; the trials above say that, where they were made.
 """
 from __future__ import annotations
 
@@ -21,6 +27,7 @@ import numpy as np
 
 from sim.datagen.scene import Capture, Scene, cast, pixel_rays
 from sim.pb import p
+from sim.suction_model import evaluate_seal
 
 #: Approach: start this far back along the surface normal, aim this far past the surface.
 STANDOFF = 0.06
@@ -135,4 +142,44 @@ def label_image(capture: Capture, trials: list[SuctionTrial], radius: int) -> np
         uu, vv = uu[inside], vv[inside]
         same = seg[vv, uu] == seg[v, u]
         label[vv[same], uu[same]] = GOOD if t.good else BAD
+    return label
+
+
+def seal_labels(scene: Scene, view: int, stride: int) -> np.ndarray:
+    """(H, W) uint8 label of one view from the seal model at every `stride`-th pixel (the grid
+    offset by half a stride): each verdict painted on its stride x stride cell where that
+    cell shows the same object; 255 where no object is seen (or the ray meets none)."""
+    if stride < 1:
+        raise ValueError(f"stride must be >= 1, got {stride}")
+    capture = scene.captures[view]
+    seg, depth = capture.segmentation, capture.depth
+    h, w = seg.shape
+    bodies = scene.object_bodies()
+    label = np.full((h, w), UNLABELLED, np.uint8)
+    half = stride // 2
+    vs, us = np.mgrid[half:h:stride, half:w:stride]
+    us, vs = us.ravel(), vs.ravel()
+    keep = np.isin(seg[vs, us], list(bodies)) & (depth[vs, us] > 0)
+    pixels = np.stack([us[keep], vs[keep]], axis=1)
+    if len(pixels) == 0:
+        return label
+    world = scene.world
+    p.restoreState(scene.state, physicsClientId=world.client)
+    world.effector.teleport(np.array([0.0, 0.0, 50.0]), (1.0, 0.0, 0.0, 0.0))  # no tool in the rays' way
+    masses, porous = world.masses(), world.porous()
+    starts, ends = pixel_rays(capture.spec, pixels)
+    hit, points, normals = cast(world.client, starts, ends)
+    try:
+        for (u, v), body, point, normal in zip(pixels, hit, points, normals):
+            body = int(body)
+            if body not in bodies:
+                continue
+            seal = evaluate_seal(world.client, body, point, -np.asarray(normal, dtype=float), masses[body],
+                                 porous[body], world.effector.cup)
+            v0, u0 = max(0, v - half), max(0, u - half)
+            cell = seg[v0:v0 + stride, u0:u0 + stride] == seg[v, u]
+            patch = label[v0:v0 + stride, u0:u0 + stride]
+            patch[cell] = GOOD if seal.sealed else BAD
+    finally:
+        p.restoreState(scene.state, physicsClientId=world.client)
     return label

@@ -20,7 +20,7 @@ FORMAT = "pickfirst-affordance-dataset/1"
 #: Depth and height PNGs: uint16 in units of 0.1 mm (the ARC convention).
 DEPTH_SCALE = 10000.0
 VIEW_FOLDERS = ("color-input", "depth-input", "color-background", "depth-background", "camera-intrinsics",
-                "camera-pose", "label")
+                "camera-pose", "label", "label-seal")
 SCENE_FOLDERS = ("scene", "grasp-label")
 SCENE_LIST = "scenes.txt"
 DATASET_FILE = "dataset.json"

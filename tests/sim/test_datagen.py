@@ -186,3 +186,46 @@ def test_jaw_orientation_closes_the_fingers_along_the_angle():
         np.testing.assert_allclose(R[:, 2], (0, 0, -1), atol=1e-9)  # pointing down
         slide = R[:, 1]  # the fingers slide along the tool's y axis
         assert abs(abs(slide @ (np.cos(angle), np.sin(angle), 0.0)) - 1.0) < 1e-9
+
+
+# -- dense seal-model labels ---------------------------------------------------------------
+
+def test_dense_seal_labels_cover_the_objects_and_agree_with_the_seal_model():
+    from sim.datagen.scene import build_scene, pixel_rays
+    from sim.datagen.suction_trials import seal_labels
+    from sim.suction_model import evaluate_seal
+
+    cfg = DatagenConfig(objects=4, suction_trials=0, grasp_trials=0, porous_fraction=0.5)
+    scene = build_scene(SceneJob("unused", "test", 0, scene_seed(11, "test", 0), cfg))
+    try:
+        cap = scene.captures[0]
+        label = seal_labels(scene, 0, 4)
+        objects = np.isin(cap.segmentation, list(scene.object_bodies())) & (cap.depth > 0)
+        assert label.shape == cap.segmentation.shape and set(np.unique(label)) <= {BAD, GOOD, UNLABELLED}
+        assert np.all(label[~objects] == UNLABELLED)  # nothing but the objects is labelled
+        assert (label[objects] != UNLABELLED).mean() > 0.8  # nearly every object pixel has a label
+        assert (label == GOOD).any() and (label == BAD).any()
+        # each grid point's verdict is the seal model's there (a sample of them)
+        world = scene.world
+        grid = [(u, v) for v in range(2, label.shape[0], 4) for u in range(2, label.shape[1], 4)
+                if objects[v, u]][::37]
+        starts, ends = pixel_rays(cap.spec, np.array(grid))
+        hit, points, normals = cast(world.client, starts, ends)
+        world.effector.teleport(np.array([0.0, 0.0, 50.0]), (1.0, 0.0, 0.0, 0.0))
+        checked = 0
+        for (u, v), body, point, normal in zip(grid, hit, points, normals):
+            if int(body) not in scene.object_bodies():
+                continue
+            seal = evaluate_seal(world.client, int(body), point, -normal, world.masses()[int(body)],
+                                 world.porous()[int(body)], world.effector.cup)
+            assert label[v, u] == (GOOD if seal.sealed else BAD)
+            checked += 1
+        assert checked >= 10
+        # a porous object never seals
+        for body, is_porous in world.porous().items():
+            if is_porous:
+                assert not (label[cap.segmentation == body] == GOOD).any()
+    finally:
+        scene.close()
+    with pytest.raises(ValueError, match="stride"):
+        seal_labels(scene, 0, 0)
