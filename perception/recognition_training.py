@@ -37,7 +37,7 @@ from perception.nets.matching import MatchingNet, distance_ratio_loss, multi_anc
 from perception.nets.resnet import ResNet, load_state_dict_file
 from perception.recognition_crops import CropSet, Validation, crop_set, validation_split
 from perception.recognition_model import FORMAT, embed, float_state, load_model_record, pairwise_item_distances
-from perception.train_loop import Distributed, Phase, init_distributed, resolve_device, train_phase
+from perception.train_loop import Distributed, Phase, init_distributed, resolve_device, save_model, train_phase
 
 METHODS = ("nn", "siamese", "two-stream", "ge", "n-net", "k-net", "two-stage")
 #: (shared, guided, multi-anchor, auxiliary classes) of each trained stream.
@@ -154,16 +154,10 @@ class Trainer:
             nets["n"] = self._stream("n-net", teacher)
         else:
             nets["n"] = self._stream(c.method, teacher)
-        record = None
-        if self.dist.main:
-            record = self._model_record(nets, time.monotonic() - start)
-            self.out.parent.mkdir(parents=True, exist_ok=True)
-            tmp = self.out.with_suffix(self.out.suffix + ".tmp")
-            torch.save(record, tmp)
-            tmp.replace(self.out)
+        record = self._model_record(nets, time.monotonic() - start) if self.dist.main else None
+        save_model(record, self.out, self.dist)
+        if record is not None:
             self._say(f"train: wrote {self.out} ({self.out.stat().st_size / 1e6:.1f} MB) in {record['trained']['seconds']:.0f} s")
-        if self.dist.world > 1:
-            torch.distributed.barrier()
         return record
 
     def _teacher(self) -> ResNet:

@@ -162,6 +162,18 @@ def train_phase(module: nn.Module, phase: Phase, batch_loss: Callable[[nn.Module
     return phase.history
 
 
+def save_model(record: dict, out: Path, distributed: Distributed) -> None:
+    """Rank 0 writes a finished model's `record` to `out` atomically (a .tmp renamed over it);
+    under DDP every rank waits until it is there."""
+    if distributed.main:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_suffix(out.suffix + ".tmp")
+        torch.save(record, tmp)
+        tmp.replace(out)
+    if distributed.world > 1:
+        dist.barrier()
+
+
 def _phase_id(name: str) -> int:
     return sum((k + 1) * ord(c) for k, c in enumerate(name))
 

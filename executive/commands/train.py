@@ -1,4 +1,5 @@
-"""`pickfirst train recognition`: the cross-domain matching networks (docs/recognition-nets.md).
+"""`pickfirst train recognition`: the cross-domain matching networks (docs/recognition-nets.md);
+`pickfirst train affordances`: the suction FCN (perception/affordance_training.py).
 
     pickfirst train recognition --data DIR --out MODEL [--method two-stage] [--steps N]
         [--teacher-steps N] [--depth 18|34|50] [--width W] [--image-size PX] [--batch B]
@@ -10,6 +11,10 @@ writes MODEL (a few MB at the default width), and checkpoints to MODEL.ckpt/ (or
 --checkpoints) as it goes; `--resume` continues an interrupted run from them. Several
 processes: `torchrun --nproc_per_node N -m executive.cli train recognition ...`
 (gloo on CPU, nccl on CUDA). A bad data set or setting is one line and exit status 2.
+
+    pickfirst train affordances --kind suction --data DIR --out MODEL [--steps N] [--batch B]
+        [--depth 18|34|50|101] [--width W] [--scale 1|0.5] [--labels both|trials|seal]
+        [--lr LR] [--device cpu|cuda] [--seed N] [--checkpoints DIR] [--resume] [--quiet]
 """
 from __future__ import annotations
 
@@ -52,6 +57,46 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     rec.add_argument("--resume", action="store_true", help="continue from the checkpoints")
     rec.add_argument("--quiet", action="store_true", help="no progress")
     rec.set_defaults(func=cmd_recognition)
+    _register_affordances(sub)
+
+
+def _register_affordances(sub) -> None:
+    from perception.affordance_training import LABELS, AffordanceTrainConfig
+
+    d = AffordanceTrainConfig()
+    af = sub.add_parser("affordances", help="the suction FCN on an affordance data set (pickfirst sim datagen)")
+    af.add_argument("--kind", choices=("suction",), default="suction", help="which network (grasp: not yet)")
+    af.add_argument("--data", type=Path, required=True, help="affordance data set (its train split is read)")
+    af.add_argument("--out", type=output_file, required=True, help="model file to write")
+    af.add_argument("--steps", type=int, default=d.steps, help=f"optimiser steps (default {d.steps})")
+    af.add_argument("--batch", type=int, default=d.batch, help=f"views per step and process (default {d.batch})")
+    af.add_argument("--depth", type=int, choices=(18, 34, 50, 101), default=d.depth, help="ResNet depth (default 18)")
+    af.add_argument("--width", type=int, default=d.width, help=f"ResNet base width (default {d.width}; 64 = torchvision's)")
+    af.add_argument("--scale", type=float, default=d.scale, help=f"towers' resolution (default {d.scale}: half)")
+    af.add_argument("--labels", choices=LABELS, default=d.labels,
+                    help="both: seal-model labels with the attempts over them (default); trials; seal")
+    af.add_argument("--lr", type=float, default=d.lr, help=f"learning rate (default {d.lr})")
+    af.add_argument("--device", default=d.device, help="cpu, cuda or cuda:N (default cpu)")
+    af.add_argument("--seed", type=int, default=d.seed, help=f"seed (default {d.seed})")
+    af.add_argument("--checkpoints", type=Path, help="checkpoint folder (default MODEL.ckpt)")
+    af.add_argument("--resume", action="store_true", help="continue from the checkpoints")
+    af.add_argument("--quiet", action="store_true", help="no progress")
+    af.set_defaults(func=cmd_affordances)
+
+
+def cmd_affordances(args: argparse.Namespace) -> int:
+    from perception.affordance_training import AffordanceTrainConfig, AffordanceTrainer
+
+    try:
+        config = AffordanceTrainConfig(kind=args.kind, depth=args.depth, width=args.width, scale=args.scale,
+                                       steps=args.steps, batch=args.batch, lr=args.lr, labels=args.labels,
+                                       seed=args.seed, device=args.device)
+        AffordanceTrainer(args.data, config, args.out, args.checkpoints, resume=args.resume, quiet=args.quiet,
+                          say=lambda line: print(line, file=sys.stderr, flush=True)).run()
+    except (FileNotFoundError, KeyError, ValueError, PerceptionInputError) as exc:
+        print(f"pickfirst: train affordances: {exc}", file=sys.stderr)
+        return EXIT_DATA
+    return 0
 
 
 def cmd_recognition(args: argparse.Namespace) -> int:

@@ -1,0 +1,81 @@
+"""`pickfirst train affordances --kind suction`: it learns, writes a model file that loads,
+is deterministic per seed on CPU, resumes, and refuses what it cannot do."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from perception.affordance_training import (IGNORE, AffordanceTrainConfig, AffordanceTrainer, class_weights,
+                                            load_suction_model, load_suction_views, target)
+from perception.metrics import LABEL_BAD, LABEL_GOOD, LABEL_UNLABELLED
+from perception.nets.affordance import SuctionFCN
+from sim.datagen import DatagenConfig, generate
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL = AffordanceTrainConfig(width=8, scale=0.5, steps=30, batch=2)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("affordance-data")
+    generate(root, ["train"], 2, 5, DatagenConfig(objects=5, suction_trials=20, grasp_trials=1), workers=1)
+    return root
+
+
+def weighted_ce(net, views) -> float:
+    w = class_weights(views.targets)
+    with torch.no_grad():
+        return float(F.cross_entropy(net(views.rgb(slice(None)), views.depth)[:, 0], views.targets, weight=w,
+                                     ignore_index=IGNORE))
+
+
+def test_the_target_takes_the_seal_labels_and_the_attempts_over_them():
+    seal = np.array([[LABEL_GOOD, LABEL_BAD, LABEL_UNLABELLED, LABEL_GOOD]], np.uint8)
+    trials = np.array([[LABEL_UNLABELLED, LABEL_GOOD, LABEL_UNLABELLED, LABEL_BAD]], np.uint8)
+    assert target(trials, seal).tolist() == [[1, 1, IGNORE, 0]]
+    assert target(trials, None).tolist() == [[IGNORE, 1, IGNORE, 0]]
+    assert target(None, seal).tolist() == [[1, 0, IGNORE, 1]]
+
+
+def test_training_lowers_the_loss_and_writes_a_model_that_loads(data, tmp_path):
+    out = tmp_path / "suction.pt"
+    record = AffordanceTrainer(data, SMALL, out, quiet=True).run()
+    assert out.is_file() and out.stat().st_size < 5e6
+    assert record["format"] == "pickfirst-affordance-model/1" and record["trained"]["steps"] == 30
+    assert record["history"] and "val_top1" in record["history"][-1]
+    views = load_suction_views(data)
+    torch.manual_seed(SMALL.seed)
+    untrained = SuctionFCN(SMALL.depth, SMALL.width, SMALL.scale).eval()
+    trained = load_suction_model(out)
+    assert weighted_ce(trained, views) < weighted_ce(untrained, views) - 0.05
+    a = trained.affordance(views.rgb(slice(0, 1)), views.depth[:1])
+    assert a.shape == (1, 1, 480, 640)
+
+
+def test_deterministic_per_seed_and_a_finished_run_resumes_to_the_same_model(data, tmp_path):
+    a = AffordanceTrainer(data, SMALL, tmp_path / "a.pt", quiet=True).run()
+    b = AffordanceTrainer(data, SMALL, tmp_path / "b.pt", quiet=True).run()
+    assert all(torch.equal(a["state_dict"][k], b["state_dict"][k]) for k in a["state_dict"])
+    again = AffordanceTrainer(data, SMALL, tmp_path / "a.pt", resume=True, quiet=True).run()
+    assert all(torch.equal(a["state_dict"][k], again["state_dict"][k]) for k in a["state_dict"])
+    with pytest.raises(ValueError, match="a checkpoint of 'suction-fcn' with 30 steps"):
+        AffordanceTrainer(data, AffordanceTrainConfig(width=8, scale=0.5, steps=31), tmp_path / "a.pt",
+                          resume=True, quiet=True).run()
+
+
+def test_bad_settings_and_data_are_one_line_and_exit_2(tmp_path):
+    with pytest.raises(ValueError, match="only 'suction' trains so far"):
+        AffordanceTrainConfig(kind="grasp")
+    proc = subprocess.run([sys.executable, "-m", "executive.cli", "train", "affordances", "--data", str(tmp_path),
+                           "--out", str(tmp_path / "m.pt")], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2 and proc.stderr.startswith("pickfirst: train affordances: ")
+    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "m.pt").exists()
+    with pytest.raises(ValueError, match="not a suction affordance model"):
+        torch.save({"format": "something else"}, tmp_path / "x.pt")
+        load_suction_model(tmp_path / "x.pt")
