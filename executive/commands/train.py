@@ -1,5 +1,5 @@
 """`pickfirst train recognition`: the cross-domain matching networks (docs/recognition-nets.md);
-`pickfirst train affordances`: the suction FCN (perception/affordance_training.py).
+`pickfirst train affordances`: the suction and grasp FCNs (perception/affordance_training.py).
 
     pickfirst train recognition --data DIR --out MODEL [--method two-stage] [--steps N]
         [--teacher-steps N] [--depth 18|34|50] [--width W] [--image-size PX] [--batch B]
@@ -12,7 +12,7 @@ writes MODEL (a few MB at the default width), and checkpoints to MODEL.ckpt/ (or
 processes: `torchrun --nproc_per_node N -m executive.cli train recognition ...`
 (gloo on CPU, nccl on CUDA). A bad data set or setting is one line and exit status 2.
 
-    pickfirst train affordances --kind suction --data DIR --out MODEL [--steps N] [--batch B]
+    pickfirst train affordances --kind suction|grasp --data DIR --out MODEL [--steps N] [--batch B]
         [--depth 18|34|50|101] [--width W] [--scale 1|0.5] [--labels both|trials|seal]
         [--lr LR] [--device cpu|cuda] [--seed N] [--checkpoints DIR] [--resume] [--quiet]
 """
@@ -64,8 +64,8 @@ def _register_affordances(sub) -> None:
     from perception.affordance_training import LABELS, AffordanceTrainConfig
 
     d = AffordanceTrainConfig()
-    af = sub.add_parser("affordances", help="the suction FCN on an affordance data set (pickfirst sim datagen)")
-    af.add_argument("--kind", choices=("suction",), default="suction", help="which network (grasp: not yet)")
+    af = sub.add_parser("affordances", help="the suction or grasp FCN on an affordance data set (pickfirst sim datagen)")
+    af.add_argument("--kind", choices=("suction", "grasp"), default="suction", help="which network (default suction)")
     af.add_argument("--data", type=Path, required=True, help="affordance data set (its train split is read)")
     af.add_argument("--out", type=output_file, required=True, help="model file to write")
     af.add_argument("--steps", type=int, default=d.steps, help=f"optimiser steps (default {d.steps})")

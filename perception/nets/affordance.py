@@ -110,8 +110,9 @@ class GraspFCN(nn.Module):
 
     forward(color (1, 3, H, W) in [0, 1], height (1, 1, H, W) metres above the floor) ->
     (rotations, 2, H, W) probabilities: [k, GRASP_DOWN_HEAD] is a grasp down with the jaws
-    closing along the heightmap's x axis turned by `angles()[k]`, [k, FLUSH_GRASP_HEAD] a
-    flush grasp the same way. The heightmap is padded to the square its diagonal spans, so
+    closing along the heightmap's x axis turned by `angles()[k]` towards its +y (the data
+    sets' angle: counter-clockwise about +z in the world, the heightmap's rows being +y),
+    [k, FLUSH_GRASP_HEAD] a flush grasp the same way. The heightmap is padded to the square its diagonal spans, so
     no rotation cuts a corner off, turned, run through the network in one batch, turned
     back and cropped.
     """
@@ -129,16 +130,30 @@ class GraspFCN(nn.Module):
         return torch.arange(self.rotations, dtype=torch.float32) * (math.pi / self.rotations)
 
     def forward(self, color: torch.Tensor, height: torch.Tensor) -> torch.Tensor:
+        return torch.softmax(self.rotation_logits(color, height), dim=2)[:, :, 1]
+
+    def rotation_logits(self, color: torch.Tensor, height: torch.Tensor,
+                        rotations: torch.Tensor | None = None) -> torch.Tensor:
+        """(len(rotations), heads, 2, H, W) logits for the given rotation indices (all by
+        default), turned back onto the heightmap: what training takes its loss on."""
         if color.dim() != 4 or color.shape[0] != 1 or height.shape[0] != 1:
             raise ValueError(f"one heightmap at a time: expected (1, 3, H, W) and (1, 1, H, W), got "
                              f"{tuple(color.shape)} and {tuple(height.shape)}")
+        index = torch.arange(self.rotations) if rotations is None else torch.as_tensor(rotations).long()
         h, w = color.shape[2:]
         side = int(math.ceil(math.hypot(h, w) / 32.0)) * 32  # the diagonal, a multiple of the trunk's stride
         top, left = (side - h) // 2, (side - w) // 2
         pad = (left, side - w - left, top, side - h - top)
-        stacked = torch.cat([F.pad(color, pad), F.pad(height, pad)], dim=1).expand(self.rotations, -1, -1, -1)
-        angles = self.angles().to(color.device)
+        stacked = torch.cat([F.pad(color, pad), F.pad(height, pad)], dim=1).expand(len(index), -1, -1, -1)
+        angles = self.angles()[index].to(color.device)
         turned = rotate(stacked, angles)
-        probs = torch.softmax(self.net(turned[:, :3], turned[:, 3:]), dim=2)[:, :, 1]  # (R, 2, side, side)
-        back = rotate(probs, -angles)
-        return back[:, :, top:top + h, left:left + w]
+        logits = self.net(turned[:, :3], turned[:, 3:])  # (R, heads, 2, side, side)
+        r, heads = logits.shape[:2]
+        back = rotate(logits.reshape(r, heads * 2, side, side), -angles).reshape(r, heads, 2, side, side)
+        return back[..., top:top + h, left:left + w]
+
+    def rotation_of(self, angle: float) -> int:
+        """The rotation index nearest a grasp angle (radians, the jaws' closing direction,
+        counter-clockwise from the heightmap's +x towards +y, modulo half a turn)."""
+        step = math.pi / self.rotations
+        return int(round((angle % math.pi) / step)) % self.rotations

@@ -71,9 +71,14 @@ def test_sixteen_rotations_in_one_batch_equal_one_at_a_time():
         for k in (0, 5, 11):
             a = net.angles()[k:k + 1]
             turned = rotate(stacked, a)
-            probs = net.net.affordance(turned[:, :3], turned[:, 3:])
-            one = rotate(probs, -a)[:, :, top:top + 60, left:left + 90]
-            assert torch.allclose(one[0], maps[k], atol=1e-5)
+            logits = net.net(turned[:, :3], turned[:, 3:]).reshape(1, 4, side, side)
+            one = torch.softmax(rotate(logits, -a).reshape(1, 2, 2, side, side), dim=2)[:, :, 1]
+            assert torch.allclose(one[0, :, top:top + 60, left:left + 90], maps[k], atol=1e-5)
+            # and the rotations training asks for alone are those of the whole batch
+            assert torch.allclose(net.rotation_logits(color, height, [k])[0],
+                                  net.rotation_logits(color, height)[k], atol=1e-5)
+        assert net.rotation_of(math.pi / 4) == 4 and net.rotation_of(math.pi) == 0
+        assert net.rotation_of(-math.pi / 16) == 15
 
 
 def test_a_quarter_turn_of_the_heightmap_is_a_quarter_turn_of_the_jaws():

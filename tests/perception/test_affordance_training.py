@@ -12,9 +12,11 @@ import torch
 import torch.nn.functional as F
 
 from perception.affordance_training import (IGNORE, AffordanceTrainConfig, AffordanceTrainer, class_weights,
-                                            load_suction_model, load_suction_views, target)
+                                            load_affordance_model, load_grasp_scenes, load_suction_model,
+                                            load_suction_views, target)
+from perception.dataset import write_heightmap
 from perception.metrics import LABEL_BAD, LABEL_GOOD, LABEL_UNLABELLED
-from perception.nets.affordance import SuctionFCN
+from perception.nets.affordance import GRASP_DOWN_HEAD, GraspFCN, SuctionFCN
 from sim.datagen import DatagenConfig, generate
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -24,7 +26,10 @@ SMALL = AffordanceTrainConfig(width=8, scale=0.5, steps=30, batch=2)
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     root = tmp_path_factory.mktemp("affordance-data")
-    generate(root, ["train"], 2, 5, DatagenConfig(objects=5, suction_trials=20, grasp_trials=1), workers=1)
+    summaries = generate(root, ["train"], 2, 5, DatagenConfig(objects=5, suction_trials=20, grasp_trials=8),
+                         workers=1)
+    for s in summaries:  # as `pickfirst sim datagen` does (sim does not import perception)
+        write_heightmap(root / "train", s.scene)
     return root
 
 
@@ -59,23 +64,53 @@ def test_training_lowers_the_loss_and_writes_a_model_that_loads(data, tmp_path):
 
 
 def test_deterministic_per_seed_and_a_finished_run_resumes_to_the_same_model(data, tmp_path):
-    a = AffordanceTrainer(data, SMALL, tmp_path / "a.pt", quiet=True).run()
-    b = AffordanceTrainer(data, SMALL, tmp_path / "b.pt", quiet=True).run()
+    short = AffordanceTrainConfig(width=8, scale=0.25, steps=12, batch=1)
+    a = AffordanceTrainer(data, short, tmp_path / "a.pt", quiet=True).run()
+    b = AffordanceTrainer(data, short, tmp_path / "b.pt", quiet=True).run()
     assert all(torch.equal(a["state_dict"][k], b["state_dict"][k]) for k in a["state_dict"])
-    again = AffordanceTrainer(data, SMALL, tmp_path / "a.pt", resume=True, quiet=True).run()
+    again = AffordanceTrainer(data, short, tmp_path / "a.pt", resume=True, quiet=True).run()
     assert all(torch.equal(a["state_dict"][k], again["state_dict"][k]) for k in a["state_dict"])
-    with pytest.raises(ValueError, match="a checkpoint of 'suction-fcn' with 30 steps"):
-        AffordanceTrainer(data, AffordanceTrainConfig(width=8, scale=0.5, steps=31), tmp_path / "a.pt",
+    with pytest.raises(ValueError, match="a checkpoint of 'suction-fcn' with 12 steps"):
+        AffordanceTrainer(data, AffordanceTrainConfig(width=8, scale=0.25, steps=13, batch=1), tmp_path / "a.pt",
                           resume=True, quiet=True).run()
 
 
 def test_bad_settings_and_data_are_one_line_and_exit_2(tmp_path):
-    with pytest.raises(ValueError, match="only 'suction' trains so far"):
-        AffordanceTrainConfig(kind="grasp")
+    with pytest.raises(ValueError, match="kind must be one of suction, grasp"):
+        AffordanceTrainConfig(kind="probe")
     proc = subprocess.run([sys.executable, "-m", "executive.cli", "train", "affordances", "--data", str(tmp_path),
                            "--out", str(tmp_path / "m.pt")], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2 and proc.stderr.startswith("pickfirst: train affordances: ")
     assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "m.pt").exists()
-    with pytest.raises(ValueError, match="not a suction affordance model"):
-        torch.save({"format": "something else"}, tmp_path / "x.pt")
+    torch.save({"format": "something else"}, tmp_path / "x.pt")
+    with pytest.raises(ValueError, match="not an affordance model"):
         load_suction_model(tmp_path / "x.pt")
+
+
+def grasp_ce(net: GraspFCN, scenes) -> float:
+    """The weighted cross-entropy of the network on every attempt's cell, in its rotation."""
+    total, n = 0.0, 0
+    w = class_weights(torch.from_numpy(np.concatenate([s.labels[:, 3] for s in scenes])))
+    for s in scenes:
+        with torch.no_grad():
+            logits = net.rotation_logits(s.rgb(), s.height)[:, GRASP_DOWN_HEAD]  # (16, 2, H, W)
+        for row, col, k, good in s.labels:
+            total += float(F.cross_entropy(logits[k, :, row, col][None], torch.tensor([int(good)]), weight=w))
+            n += 1
+    return total / n
+
+
+def test_the_grasp_fcn_learns_from_the_jaw_attempts_in_their_rotations(data, tmp_path):
+    scenes = load_grasp_scenes(data)
+    assert len(scenes) == 2 and all(set(s.labels[:, 2]) <= set(range(0, 16, 2)) for s in scenes)  # 8 angles
+    config = AffordanceTrainConfig(kind="grasp", width=8, scale=0.5, steps=25, batch=2, lr=3e-3)
+    record = AffordanceTrainer(data, config, tmp_path / "grasp.pt", quiet=True).run()
+    assert record["kind"] == "grasp" and record["trained"]["heightmaps"] == 1
+    trained = load_affordance_model(tmp_path / "grasp.pt")
+    assert isinstance(trained, GraspFCN)
+    torch.manual_seed(config.seed)
+    untrained = GraspFCN(config.depth, config.width, scale=config.scale).eval()
+    train_scene = [scenes[0]]  # the other one is held out
+    assert grasp_ce(trained, train_scene) < grasp_ce(untrained, train_scene) - 0.05
+    with pytest.raises(ValueError, match="not a suction affordance model"):
+        load_suction_model(tmp_path / "grasp.pt")
