@@ -7,6 +7,10 @@ Per scene, the grasp baseline (`grasp_affordance` on the saved heightmap) is sco
 as a dense map (every valid grasp ranked, `grasp_proposals(..., min_distance_px=0)`)
 and as spaced proposals. Counts are pooled over the split (perception.metrics.pool)
 before any precision is taken, as the original evaluate.m does.
+
+A trained suction FCN (`suction_model`, `pickfirst train affordances`) adds a row in the
+same run, on the same views: its dense map scored as the baseline's is. (The grasp FCN's
+row, and the physical column, are to come: docs/affordance-nets.md.)
 """
 from __future__ import annotations
 
@@ -49,10 +53,13 @@ class AffordanceEvaluation:
     suction_pixels: dict[str, int] = field(default_factory=lambda: {"good": 0, "bad": 0})  # labelled pixels
     grasp_labels: dict[str, int] = field(default_factory=lambda: {"good": 0, "bad": 0})  # one per attempt
     seconds: float = 0.0
+    networks: dict[str, dict[str, Counts]] = field(default_factory=dict)  # row -> suction counts of a trained FCN
 
     def results(self) -> dict[str, dict[str, dict[str, Counts]]]:
         """{method: {"suction": counts, "grasp": counts}}, as perception.metrics.table_markdown takes."""
-        return {METHODS[k]: {"suction": self.suction[k], "grasp": self.grasp[k]} for k in KINDS}
+        out = {METHODS[k]: {"suction": self.suction[k], "grasp": self.grasp[k]} for k in KINDS}
+        out.update({row: {"suction": counts} for row, counts in self.networks.items()})
+        return out
 
     def as_dict(self) -> dict:
         def counts(c: Mapping[str, Counts]) -> dict:
@@ -61,7 +68,9 @@ class AffordanceEvaluation:
             "split": self.split, "scenes": self.scenes, "views": self.views,
             "suction_trials": self.suction_trials, "suction_labelled_pixels": dict(self.suction_pixels),
             "grasp_trials": sum(self.grasp_labels.values()), "grasp_labels": dict(self.grasp_labels),
-            "counts": {METHODS[k]: {"suction": counts(self.suction[k]), "grasp": counts(self.grasp[k])} for k in KINDS},
+            "counts": {**{METHODS[k]: {"suction": counts(self.suction[k]), "grasp": counts(self.grasp[k])}
+                          for k in KINDS},
+                       **{row: {"suction": counts(c)} for row, c in self.networks.items()}},
         }
 
 
@@ -84,17 +93,23 @@ def _add(total: dict[str, dict[str, Counts]], sample: dict[str, dict[str, Counts
         total[k] = pool([total[k], sample[k]])
 
 
-def evaluate_split(root: str | Path, split: str = "test",
-                   progress: Callable[[str], None] | None = None) -> AffordanceEvaluation:
-    """Score both baselines on every scene of `root/split` (checked complete first)."""
+def evaluate_split(root: str | Path, split: str = "test", progress: Callable[[str], None] | None = None,
+                   suction_model: str | Path | None = None, device: str = "cpu") -> AffordanceEvaluation:
+    """Score both baselines (and a trained suction FCN, if given) on every scene of
+    `root/split` (checked complete first)."""
     t0 = time.perf_counter()
     folder, scenes = check_split(root, split)
     ev = AffordanceEvaluation(split)
+    fcn = _suction_fcn(suction_model, device) if suction_model is not None else None
+    row = f"suction FCN ({Path(suction_model).name}), dense map" if suction_model is not None else ""
     for n, scene in enumerate(scenes, 1):
         info = read_scene(folder, scene)
         for name in info.samples:
             s = read_view_sample(folder, name)
             _add(ev.suction, suction_counts(s.view, s.background, s.label, info.bounds))
+            if fcn is not None:
+                mine = suction_map_counts(_fcn_map(fcn, s.view, device), s.label)
+                ev.networks[row] = pool([ev.networks[row], mine]) if row in ev.networks else mine
             ev.suction_pixels["good"] += int(np.count_nonzero(s.label == LABEL_GOOD))
             ev.suction_pixels["bad"] += int(np.count_nonzero(s.label == LABEL_BAD))
             ev.views += 1
@@ -110,6 +125,23 @@ def evaluate_split(root: str | Path, split: str = "test",
     return ev
 
 
+def _suction_fcn(path: str | Path, device: str):
+    import torch  # only when a network is scored: the baselines need no torch
+
+    from perception.affordance_training import load_suction_model
+
+    return load_suction_model(path).to(torch.device(device))
+
+
+def _fcn_map(net, view, device: str) -> np.ndarray:
+    import torch
+
+    color = torch.from_numpy(np.ascontiguousarray(view.color)).permute(2, 0, 1)[None].float().div(255.0)
+    depth = torch.from_numpy(np.ascontiguousarray(view.depth)).float()[None, None]
+    with torch.no_grad():
+        return net.affordance(color.to(device), depth.to(device))[0, 0].cpu().numpy()
+
+
 def counts_markdown(ev: AffordanceEvaluation) -> str:
     """How many selected predictions were labelled (TP + FP) behind each precision of the table."""
     head = ["Method"] + [f"{'Suction' if t == 'suction' else 'Grasping'} {s}" for t in ("suction", "grasp")
@@ -118,5 +150,8 @@ def counts_markdown(ev: AffordanceEvaluation) -> str:
     for k in KINDS:
         cells = [METHODS[k]] + [f"{c[s].tp}/{c[s].tp + c[s].fp}" for c in (ev.suction[k], ev.grasp[k])
                                 for s in SELECTIONS]
+        lines.append("| " + " | ".join(cells) + " |")
+    for row, c in ev.networks.items():
+        cells = [row] + [f"{c[s].tp}/{c[s].tp + c[s].fp}" for s in SELECTIONS] + ["-"] * len(SELECTIONS)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

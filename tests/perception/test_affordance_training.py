@@ -2,6 +2,7 @@
 is deterministic per seed on CPU, resumes, and refuses what it cannot do."""
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -114,3 +115,22 @@ def test_the_grasp_fcn_learns_from_the_jaw_attempts_in_their_rotations(data, tmp
     assert grasp_ce(trained, train_scene) < grasp_ce(untrained, train_scene) - 0.05
     with pytest.raises(ValueError, match="not a suction affordance model"):
         load_suction_model(tmp_path / "grasp.pt")
+
+
+def test_eval_affordances_scores_a_trained_suction_fcn_beside_the_baselines(data, tmp_path):
+    model = tmp_path / "suction.pt"
+    AffordanceTrainer(data, AffordanceTrainConfig(width=8, scale=0.25, steps=5, batch=1), model, quiet=True).run()
+    proc = subprocess.run([sys.executable, "-m", "executive.cli", "eval", "affordances", "--data", str(data),
+                           "--split", "train", "--suction-model", str(model), "--quiet", "--out", str(tmp_path / "t")],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    rows = [line for line in proc.stdout.splitlines() if line.startswith("| suction FCN (suction.pt), dense map")]
+    assert len(rows) == 2  # the table and the counts behind it
+    assert "geometric baseline, dense map" in proc.stdout
+    counts = json.loads((tmp_path / "t" / "counts.json").read_text())["counts"]
+    fcn = counts["suction FCN (suction.pt), dense map"]["suction"]
+    assert fcn["top-1"]["tp"] + fcn["top-1"]["fp"] <= 4  # at most one labelled top pixel per view (2 scenes x 2)
+    bad = subprocess.run([sys.executable, "-m", "executive.cli", "eval", "affordances", "--data", str(data),
+                          "--split", "train", "--suction-model", str(tmp_path / "none.pt"), "--quiet"],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert bad.returncode == 2 and "no such model file" in bad.stderr
