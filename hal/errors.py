@@ -32,6 +32,12 @@ class ProtectiveStop(DeviceDisconnected):
     looked: the tree latches it and waits for an operator's acknowledgement."""
 
 
+class MotionTimeout(ProtectiveStop, DeviceTimeout):
+    """No reply to a motion within its timeout. A controller's emergency stop or motion
+    supervision often halts the program with the socket left open: as far as the driver
+    can tell it may be a protective stop, so it latches as one."""
+
+
 class ProtocolError(HalError):
     """The device answered with bytes that do not parse as its protocol."""
 

@@ -326,13 +326,11 @@ class Arm(Device):
             self.safety.check_move(self.name, operation, target, speed, start, body)
 
     def _start_pose(self) -> Pose | None:
-        """Where the next motion starts: where the last one ended, else the arm's answer
-        (None when it cannot say: only the end point is checked then)."""
+        """Where the next motion starts: where the last one ended, else the arm's answer. An
+        arm that cannot say raises its error (the motion is not sent: its path cannot be
+        checked); None only for an arm not active, which refuses the motion anyway."""
         if self._known is None and self._state is LifecycleState.ACTIVE:
-            try:
-                self.pose()
-            except HalError:
-                return None
+            self.pose()
         return self._known
 
     def _track(self, action: Action[T], reached: Callable[[T], Pose]) -> Action[T]:

@@ -25,19 +25,25 @@ from hal.types import Pose
 
 @dataclass(frozen=True)
 class ArmModel:
-    """A DH table (a m, alpha deg, d m, theta offset deg per joint) and joint limits (deg)."""
+    """A DH table (a m, alpha deg, d m, theta offset deg per joint), joint limits (deg), and
+    `flange`: the fixed turn (quaternion x, y, z, w) from the table's last frame to the
+    controller's flange frame (ABB's tool0), which the tools' TCPs are given in."""
 
     dh: tuple[tuple[float, float, float, float], ...]
     limits_deg: tuple[tuple[float, float], ...]
+    flange: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
 
 
 ARM_MODELS: dict[str, ArmModel] = {
-    # IRB 1600-6/1.45: axis ranges from the product specification (axis 6 limited to +-400 there)
+    # IRB 1600-6/1.45: axis ranges from the product specification (axis 6 limited to +-400 there).
+    # tool0 at the zero position, as ABB defines it: z out of the flange, forward (+x of the
+    # base), x pointing down: the table's last frame turned half a turn about its z.
     "irb1600-1.45": ArmModel(
         dh=((0.150, -90.0, 0.4865, 0.0), (0.700, 0.0, 0.0, -90.0), (0.0, -90.0, 0.0, 0.0),
             (0.0, 90.0, 0.600, 0.0), (0.0, -90.0, 0.0, 0.0), (0.0, 0.0, 0.065, 0.0)),
         limits_deg=((-180.0, 180.0), (-90.0, 150.0), (-245.0, 65.0), (-200.0, 200.0), (-115.0, 115.0),
                     (-400.0, 400.0)),
+        flange=(0.0, 0.0, 1.0, 0.0),
     ),
 }
 
@@ -79,7 +85,7 @@ class SerialArm(Kinematics):
         self.dof = len(model.dh)
         self.limits = tuple((math.radians(lo), math.radians(hi)) for lo, hi in model.limits_deg)
         self.base = pose_matrix(base)
-        self.tcp = pose_matrix(tcp)
+        self.tcp = pose_matrix(Pose((0.0, 0.0, 0.0), model.flange)) @ pose_matrix(tcp)
         # no part of the arm's chain is farther from any joint axis than this
         self.reach = sum(abs(a) + abs(d) for a, _, d, _ in model.dh) + float(np.linalg.norm(self.tcp[:3, 3]))
 

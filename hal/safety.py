@@ -234,6 +234,10 @@ class SafetyEnvelope:
     def check_pose(self, device: str, operation: str, target: Pose) -> None:
         if not np.all(np.isfinite(target.xyz)) or not np.all(np.isfinite(target.orientation)):
             raise SafetyViolation(device, operation, f"target {target.position} is not finite")
+        norm = float(np.linalg.norm(target.orientation))
+        if abs(norm - 1.0) > 1e-3:  # the checks would see another orientation than the arm goes to
+            raise SafetyViolation(device, operation, f"orientation {tuple(target.orientation)} is not a unit "
+                                                     f"quaternion (norm {norm:.4f})")
 
     def check_speed(self, device: str, operation: str, speed: float) -> None:
         if not (speed > 0.0) or not np.isfinite(speed):

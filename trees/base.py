@@ -37,7 +37,7 @@ import py_trees
 from py_trees.common import Access, Status
 
 from hal.actions import Action, ActionState, ActionStopped
-from hal.errors import HalError, SafetyViolation
+from hal.errors import HalError, ProtectiveStop, SafetyViolation
 from trees.context import TaskContext
 
 NAMESPACE = "/task"
@@ -52,6 +52,7 @@ class DeviceFaultRecord:
     error: str  # the HalError class name
     detail: str
     node: str  # the behaviour that met it
+    protective: bool = False  # a protective stop (a collision, an e-stop): the recovery latches it
 
 
 @dataclass(frozen=True)
@@ -111,7 +112,8 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
         except HalError as exc:
             self._abandon()
             self.feedback_message = f"device error: {exc}"
-            self.bb.fault = DeviceFaultRecord(exc.device, exc.operation, type(exc).__name__, exc.detail, self.name)
+            self.bb.fault = DeviceFaultRecord(exc.device, exc.operation, type(exc).__name__, exc.detail, self.name,
+                                              isinstance(exc, ProtectiveStop))
             if not getattr(exc, "reported", False):  # `degrade` reported it already
                 self.task.emit("fault", node=self.name, device=exc.device, operation=exc.operation,
                                error=type(exc).__name__, detail=exc.detail)

@@ -59,8 +59,9 @@ class RecoverDevice(TaskBehaviour):
             self.feedback_message = f"fault names no device of the cell: {fault.device}"
             self.bb.fault = None
             return Status.FAILURE
-        if fault.error == ProtectiveStop.__name__ and self.task.cell.arm.safety.protective_stop == "latch":
-            yield from self._latch(fault)
+        latching = self.task.cell.arm.safety.protective_stop == "latch"
+        if fault.protective and latching:
+            yield from self._latch(fault.device, fault.operation, fault.detail)
         tries = 0
         last_error = ""
         for wait in BACKOFF_S:
@@ -75,6 +76,10 @@ class RecoverDevice(TaskBehaviour):
                         arm.recover()
                     yield from self._home_and_put_back(arm)
                 break
+            except ProtectiveStop as exc:  # it stopped for safety again while recovering: a person looks again
+                last_error = str(exc)
+                if latching:
+                    yield from self._latch(exc.device, exc.operation, exc.detail)
             except HalError as exc:
                 last_error = str(exc)
         else:
@@ -86,22 +91,24 @@ class RecoverDevice(TaskBehaviour):
         self.feedback_message = f"{device.name} recovered after {tries} {'try' if tries == 1 else 'tries'}"
         return Status.SUCCESS
 
-    def _latch(self, fault):
+    def _latch(self, device: str, operation: str, detail: str):
         """Hold the cell, moving nothing, until an operator acknowledges (`pickfirst control
-        RUN_DIR ack`); RUNNING meanwhile, so a stop or the budget can still end the task
-        (the wind-down then moves nothing either)."""
-        self.task.latched = f"{fault.device}: {fault.detail}"
+        RUN_DIR ack`) after this latch began; RUNNING meanwhile, so a stop or the budget can
+        still end the task (the wind-down then moves nothing either). Each protective stop
+        needs its own acknowledgement, one that happens during the recovery too."""
+        self.task.latched = f"{device}: {detail}"
         seen = self.task.acks
-        self.task.emit("latched", device=fault.device, operation=fault.operation, detail=fault.detail)
-        self.feedback_message = (f"latched: {fault.device} stopped for safety; waiting for an operator "
-                                 "(pickfirst control RUN_DIR ack)")
+        self.task.emit("latched", device=device, operation=operation, detail=detail)
+        self.feedback_message = (f"latched: {device} stopped for safety; clear the cell, then "
+                                 "`pickfirst control RUN_DIR ack` (an ABB controller then finishes the "
+                                 "motion it was stopped in, when the arm reconnects)")
         try:
             while self.task.acks == seen:
                 yield Timer(LATCH_POLL_S, self.task.clock.now)
         finally:
             if self.task.acks != seen:
                 self.task.latched = None
-        self.task.emit("acknowledged", device=fault.device)
+        self.task.emit("acknowledged", device=device)
 
     def _home_and_put_back(self, arm: Arm):
         cell, motion = self.task.cell, self.task.motion

@@ -42,7 +42,8 @@ import numpy as np
 from hal.actions import Action, ThreadAction
 from hal.backends import abb_protocol as proto
 from hal.backends.emulation import EMULATION_SECTION
-from hal.errors import DeviceDisconnected, DeviceTimeout, HalError, ProtectiveStop, ProtocolError, SafetyViolation
+from hal.errors import (DeviceDisconnected, DeviceTimeout, HalError, MotionTimeout, ProtectiveStop, ProtocolError,
+                        SafetyViolation)
 from hal.interfaces import Arm, Health
 from hal.registry import BackendContext, Option
 from hal.kinematics import SerialArm, arm_model, matrix_pose, pose_matrix
@@ -52,6 +53,7 @@ from hal.types import GuardedMoveResult, Pose, ToolSpec
 log = logging.getLogger(__name__)
 
 IDENTITY_FRAME = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+MOTIONS = ("MoveL", "MoveAbsJ", "SearchL")  # the commands whose loss may be a protective stop
 
 
 def _frame(value: list | None, what: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -296,8 +298,11 @@ class AbbRapidArm(Arm):
         remaining = deadline - time.monotonic()
         if remaining <= 0:
             self._drop()
-            raise DeviceTimeout(self.name, operation, f"no reply to {name} from {self.endpoint} within "
-                                                      f"{timeout:.2f} s (got {buf[:80]!r})")
+            said = f"no reply to {name} from {self.endpoint} within {timeout:.2f} s (got {buf[:80]!r})"
+            if name in MOTIONS:  # an e-stop or motion supervision may have halted it: latch
+                raise MotionTimeout(self.name, operation, f"{said}: the motion may have been stopped for safety "
+                                                          "(emergency stop, motion supervision); see the controller")
+            raise DeviceTimeout(self.name, operation, said)
         try:
             ready, _, _ = select.select([sock], [], [], remaining)
             if not ready:
@@ -310,7 +315,7 @@ class AbbRapidArm(Arm):
         if not chunk:
             self._drop()
             said = f"the controller at {self.endpoint} closed the connection during {name}"
-            if name in ("MoveL", "MoveAbsJ", "SearchL"):  # a motion error: a person must look first
+            if name in MOTIONS:  # a motion error: a person must look first
                 raise ProtectiveStop(self.name, operation, f"{said} while the motion ran: the controller "
                                      "drops the socket on a motion fault (collision, joint limit, emergency "
                                      "stop); see its event log, acknowledge, then recover()")

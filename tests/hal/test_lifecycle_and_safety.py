@@ -113,3 +113,24 @@ def test_a_stale_reading_is_a_fault():
     check_fresh("scale", "reading", timestamp=10.0, now=10.05, max_age=0.1)
     with pytest.raises(DeviceFault, match=r"scale: reading: reading is 0.500 s old \(limit 0.100 s\)"):
         check_fresh("scale", "reading", timestamp=10.0, now=10.5, max_age=0.1)
+
+
+def test_an_arm_that_cannot_say_where_it_is_sends_no_motion():
+    # the path from an unknown start cannot be checked: the arm's error, and nothing sent
+    from hal.errors import ProtocolError
+
+    class Mute(RecordingArm):
+        def _pose(self):
+            raise ProtocolError("test-arm", "pose", "garbled reply")
+
+    arm = active(Mute())
+    with pytest.raises(ProtocolError, match="garbled reply"):
+        arm.move_to(Pose((0.1, 0.0, 0.5)))
+    assert arm.sent == []
+
+
+def test_a_quaternion_that_is_not_one_is_refused():
+    arm = active(RecordingArm())
+    with pytest.raises(SafetyViolation, match=r"is not a unit quaternion \(norm 0.5000\)"):
+        arm.move_to(Pose((0.1, 0.0, 0.5), (0.5, 0.0, 0.0, 0.0)))
+    assert arm.sent == []

@@ -175,6 +175,9 @@ def test_forward_kinematics_of_the_example_arm_at_its_zero_pose():
     # all joints at zero: the wrist centre at x = 0.15 + 0.6, z = 0.4865 + 0.7; the flange 6.5 cm beyond along x
     pose = IRB.tcp_pose(np.zeros(6))
     assert pose.position == pytest.approx((0.150 + 0.600 + 0.065, 0.0, 0.4865 + 0.700), abs=1e-9)
+    # the flange frame is ABB's tool0: z out of the flange (forward), x down; RAPID [q1..q4] = [0.7071, 0, 0.7071, 0]
+    r = rotation(pose.orientation)
+    assert r[:, 2] == pytest.approx((1.0, 0.0, 0.0), abs=1e-9) and r[:, 0] == pytest.approx((0.0, 0.0, -1.0), abs=1e-9)
     # joint 1 turns the whole arm about the vertical axis
     turned = IRB.tcp_pose(np.array([math.pi / 2, 0, 0, 0, 0, 0]))
     assert turned.position == pytest.approx((0.0, 0.815, 1.1865), abs=1e-9)

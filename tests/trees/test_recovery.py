@@ -91,3 +91,41 @@ def test_a_suction_fault_while_the_vacuum_builds_up_puts_back_what_the_cup_caugh
     assert kinds == ["fault", "put_back", "recovery"], kinds
     assert events[1][1]["reason"] == "suction fault" and suction.calls[-1] == "off"
     assert suction.state is LifecycleState.ACTIVE
+
+
+def test_a_protective_stop_while_recovering_latches_again_one_ack_moves_once(scripted):
+    # a collision, an ack; the recovery's first motion collides again: a second latch, a second ack
+    task, events = scripted(good_spots=[(0.6, 0.0)])
+    arm = task.cell.arm
+    inject(arm, FaultSpec("arm", "move_to", "protective_stop", at=(1, 2)))
+    root = py_trees.composites.Selector("root", memory=True, children=[MoveArm("move"), create_recovery_tree()])
+    tree = py_trees.trees.BehaviourTree(root)
+    tree.setup(task=task)
+
+    def tick_until(kind, count, limit=400):
+        for _ in range(limit):
+            tree.tick()
+            task.clock.advance(task.tick_s)
+            if sum(k == kind for k, _ in events) >= count:
+                return
+        raise AssertionError(f"no {count} x {kind}: {[k for k, _ in events]}")
+
+    tick_until("latched", 1)
+    moves = len(arm.log)
+    for _ in range(20):  # latched: nothing moves, however long it waits
+        tree.tick()
+        task.clock.advance(task.tick_s)
+    assert len(arm.log) == moves and task.latched
+    task.acks += 1
+    tick_until("latched", 2)  # the recovery's move collided: latched again, not retried
+    assert [k for k, _ in events].count("acknowledged") == 1
+    task.acks += 1
+    for _ in range(400):
+        tree.tick()
+        task.clock.advance(task.tick_s)
+        if root.status is not Status.RUNNING:
+            break
+    assert root.status is Status.SUCCESS
+    assert [k for k, _ in events if k in ("fault", "latched", "acknowledged", "recovery")] == \
+        ["fault", "latched", "acknowledged", "latched", "acknowledged", "recovery"]
+    assert task.latched is None and arm.state is LifecycleState.ACTIVE

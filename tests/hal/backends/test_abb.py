@@ -322,9 +322,11 @@ def test_no_reply_is_a_quick_timeout_and_fault_then_recover_reconnects(controlle
     arm.configure()
     arm.activate()
     t0 = time.monotonic()
-    with pytest.raises(DeviceTimeout, match=r"arm: move_to: no reply to MoveL from 127\.0\.0\.1:\d+ within"):
+    with pytest.raises(DeviceTimeout, match=r"arm: move_to: no reply to MoveL from 127\.0\.0\.1:\d+ within") as info:
         arm.move_to(Pose((0.6, 0.0, 0.5), DOWN))  # 5 cm at 1 m/s: 1.5 x 0.05 s + 0.5 s margin
     assert time.monotonic() - t0 < 1.5
+    # an e-stop or motion supervision may leave the socket open and the motion unanswered: it latches
+    assert isinstance(info.value, ProtectiveStop) and "stopped for safety" in str(info.value)
     assert arm.state is LifecycleState.FAULT
     arm.recover()
     assert arm.state is LifecycleState.ACTIVE and ctrl.accepted == 2
