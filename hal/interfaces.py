@@ -270,11 +270,14 @@ class Arm(Device):
 
     def body(self, guarded: bool = False, tool: str | None = None) -> Body:
         """The moving body the safety checks: the tool's box (the active one's by default) and
-        the held object's, except in a guarded move, which is meant to end where what is held
-        touches down."""
+        the held object's; in a guarded move, which is meant to end where what is held
+        touches down, the held object's footprint only (at the TCP), not its depth."""
         spec = self.tool_spec(tool)
         body = Body(() if spec.extent is None else (tool_box(spec.extent),))
-        return body if guarded else body.with_box(self._held)
+        held = self._held
+        if guarded and held is not None:
+            held = BodyBox(held.min, (held.max[0], held.max[1], held.min[2] + 1e-3))
+        return body.with_box(held)
 
     # -- motion -----------------------------------------------------------------------
     @property

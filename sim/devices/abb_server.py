@@ -525,10 +525,11 @@ class AbbServerEmulator:
             self.tool = _frame_mm_wxyz(self._p(7))
         except ValueError:
             return SERVER_BAD_MSG, ""
-        self._follow_tool()
+        if not self._follow_tool():
+            return SERVER_BAD_MSG, ""  # the emulated cell cannot change tools now: say so, not "6 1"
         return SERVER_OK, ""
 
-    def _follow_tool(self) -> None:
+    def _follow_tool(self) -> bool:
         """The emulated cell's tool change: the world's tool whose TCP is the one just set
         becomes the one the arm moves (the paper's cell flips its cup; a stand swaps tools)."""
         for name, frame in self.tools.items():
@@ -539,9 +540,10 @@ class AbbServerEmulator:
                         self._run(self.world.set_tool_steps(name))
                     except RuntimeError as exc:  # holding something: the change would drop it
                         log.warning("%s: no tool change to %s: %s", self.name, name, exc)
-                        return
+                        return False
                 self.physical_tool = frame
-                return
+                return True
+        return True
 
     def _case_set_wobj(self, n: int, fault: bool) -> tuple[int, str]:
         if n != 7:
