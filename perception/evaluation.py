@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from perception.dataset import check_split, read_grasp_labels, read_heightmap, read_scene, read_view_sample
+from perception.errors import PerceptionInputError
 from perception.grasp import grasp_affordance, grasp_proposals
 from perception.metrics import (LABEL_BAD, LABEL_GOOD, SELECTIONS, Counts, GraspLabel, grasp_proposal_counts, pool,
                                 suction_map_counts, suction_proposal_counts)
@@ -94,9 +95,13 @@ def _add(total: dict[str, dict[str, Counts]], sample: dict[str, dict[str, Counts
 
 
 def evaluate_split(root: str | Path, split: str = "test", progress: Callable[[str], None] | None = None,
-                   suction_model: str | Path | None = None, device: str = "cpu") -> AffordanceEvaluation:
+                   suction_model: str | Path | None = None, device: str = "cpu",
+                   suction_labels: str = "trials") -> AffordanceEvaluation:
     """Score both baselines (and a trained suction FCN, if given) on every scene of
-    `root/split` (checked complete first)."""
+    `root/split` (checked complete first). `suction_labels`: "trials" (`label/`, the
+    physical attempts) or "seal" (`label-seal/`, the seal model every few pixels)."""
+    if suction_labels not in ("trials", "seal"):
+        raise ValueError(f"suction labels must be 'trials' or 'seal', got {suction_labels!r}")
     t0 = time.perf_counter()
     folder, scenes = check_split(root, split)
     ev = AffordanceEvaluation(split)
@@ -106,6 +111,8 @@ def evaluate_split(root: str | Path, split: str = "test", progress: Callable[[st
         info = read_scene(folder, scene)
         for name in info.samples:
             s = read_view_sample(folder, name)
+            if suction_labels == "seal":
+                s.label = _seal_label(folder, name, s.label.shape)
             _add(ev.suction, suction_counts(s.view, s.background, s.label, info.bounds))
             if fcn is not None:
                 mine = suction_map_counts(_fcn_map(fcn, s.view, device), s.label)
@@ -123,6 +130,18 @@ def evaluate_split(root: str | Path, split: str = "test", progress: Callable[[st
             progress(f"eval {split}/{scene}: {len(info.samples)} views, {len(labels)} grasp labels [{n}/{len(scenes)}]")
     ev.seconds = time.perf_counter() - t0
     return ev
+
+
+def _seal_label(folder: Path, sample: str, shape: tuple[int, ...]) -> np.ndarray:
+    from perception.dataset import _read_label
+
+    path = folder / "label-seal" / f"{sample}.png"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no seal label (make the data set with --seal-stride > 0)")
+    label = _read_label(path)
+    if label.shape != shape:
+        raise PerceptionInputError(f"{path}: expected {shape}, got {label.shape}")
+    return label
 
 
 def _suction_fcn(path: str | Path, device: str):

@@ -38,6 +38,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     aff.add_argument("--quiet", action="store_true", help="no progress lines")
     aff.add_argument("--suction-model", type=Path, help="a trained suction FCN (pickfirst train affordances): its row")
     aff.add_argument("--device", default="cpu", help="where a network runs: cpu, cuda (default cpu)")
+    aff.add_argument("--suction-labels", choices=("trials", "seal"), default="trials",
+                     help="score suction against the attempts (label/, default) or the seal model (label-seal/)")
     aff.set_defaults(func=cmd_affordances)
     rec = sub.add_parser("recognition", help="recognizers vs. a recognition data set (Table 3 layout)")
     rec.add_argument("--data", type=Path, required=True, help="data-set folder (pickfirst sim datagen --kind recognition)")
@@ -64,7 +66,8 @@ def report_markdown(evaluation) -> str:
 def cmd_affordances(args: argparse.Namespace) -> int:
     say = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     try:
-        ev = evaluate_split(args.data, args.split, progress=say, suction_model=args.suction_model, device=args.device)
+        ev = evaluate_split(args.data, args.split, progress=say, suction_model=args.suction_model, device=args.device,
+                            suction_labels=args.suction_labels)
     except (FileNotFoundError, PerceptionInputError, ValueError) as exc:
         print(f"pickfirst: eval affordances: {exc}", file=sys.stderr)
         return EXIT_DATA

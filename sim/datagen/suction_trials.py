@@ -15,7 +15,8 @@ Every trial starts from the settled scene (pybullet restoreState).
 
 Dense labels (`seal_labels`): the seal model alone evaluated every `stride` pixels over
 the whole view (no approach, no lift), so that whatever pixel a method ranks first has a
-label: the ARC format again (0 bad, 128 good, 255 neither: no object, or no reading).
+label: the ARC format again (0 bad, 128 good, 255 neither); the bin itself is bad (the
+cup picks nothing there), a pixel without a depth reading neither.
 They say what the cup's lip makes of the surface, not whether the tool could get there
 or the object would stay on it; the trials above say that, where they were made.
 """
@@ -148,14 +149,17 @@ def label_image(capture: Capture, trials: list[SuctionTrial], radius: int) -> np
 def seal_labels(scene: Scene, view: int, stride: int) -> np.ndarray:
     """(H, W) uint8 label of one view from the seal model at every `stride`-th pixel (the grid
     offset by half a stride): each verdict painted on its stride x stride cell where that
-    cell shows the same object; 255 where no object is seen (or the ray meets none)."""
+    cell shows the same object. What is no object (the bin's floor and walls) is bad: the
+    cup picks nothing there. 255 where there is no depth reading, and on object pixels no
+    grid verdict reached."""
     if stride < 1:
         raise ValueError(f"stride must be >= 1, got {stride}")
     capture = scene.captures[view]
     seg, depth = capture.segmentation, capture.depth
     h, w = seg.shape
     bodies = scene.object_bodies()
-    label = np.full((h, w), UNLABELLED, np.uint8)
+    on_object = np.isin(seg, list(bodies))
+    label = np.where(~on_object & (depth > 0), BAD, UNLABELLED).astype(np.uint8)
     half = stride // 2
     vs, us = np.mgrid[half:h:stride, half:w:stride]
     us, vs = us.ravel(), vs.ravel()

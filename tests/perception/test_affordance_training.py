@@ -130,6 +130,14 @@ def test_eval_affordances_scores_a_trained_suction_fcn_beside_the_baselines(data
     counts = json.loads((tmp_path / "t" / "counts.json").read_text())["counts"]
     fcn = counts["suction FCN (suction.pt), dense map"]["suction"]
     assert fcn["top-1"]["tp"] + fcn["top-1"]["fp"] <= 4  # at most one labelled top pixel per view (2 scenes x 2)
+    # against the dense seal labels (the bin itself bad) the top-1 pixels have labels; against
+    # the sparse attempts they rarely do
+    from perception.evaluation import evaluate_split
+
+    dense = evaluate_split(data, "train", suction_model=model, suction_labels="seal")
+    row = dense.networks["suction FCN (suction.pt), dense map"]
+    assert row["top-1"].tp + row["top-1"].fp > 0 and dense.suction_pixels["good"] > 1000
+    assert dense.suction_pixels["bad"] > 10 * dense.suction_pixels["good"]
     bad = subprocess.run([sys.executable, "-m", "executive.cli", "eval", "affordances", "--data", str(data),
                           "--split", "train", "--suction-model", str(tmp_path / "none.pt"), "--quiet"],
                          capture_output=True, text=True, cwd=ROOT)

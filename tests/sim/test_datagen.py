@@ -202,7 +202,9 @@ def test_dense_seal_labels_cover_the_objects_and_agree_with_the_seal_model():
         label = seal_labels(scene, 0, 4)
         objects = np.isin(cap.segmentation, list(scene.object_bodies())) & (cap.depth > 0)
         assert label.shape == cap.segmentation.shape and set(np.unique(label)) <= {BAD, GOOD, UNLABELLED}
-        assert np.all(label[~objects] == UNLABELLED)  # nothing but the objects is labelled
+        seen = cap.depth > 0
+        assert np.all(label[~objects & seen] == BAD)  # the bin: the cup picks nothing there
+        assert np.all(label[~seen] == UNLABELLED)
         assert (label[objects] != UNLABELLED).mean() > 0.8  # nearly every object pixel has a label
         assert (label == GOOD).any() and (label == BAD).any()
         # each grid point's verdict is the seal model's there (a sample of them)
