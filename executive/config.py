@@ -274,6 +274,10 @@ def parse_deployment(raw: dict[str, Any], path: Path) -> Deployment:
     planner = _settings(r, raw, "planner", PlannerConfig)
     policy = _settings(r, raw, "policy", PolicySettings)
     motion = _settings(r, raw, "motion", MotionSettings)
+    for speed in MOTION_SPEEDS:  # a speed the envelope refuses would fail every such motion at run time
+        if getattr(motion, speed) > safety.max_speed + 1e-12:
+            raise r.fail(f"motion.{speed}", f"at most safety.max_speed ({safety.max_speed} m/s), "
+                                            f"got {getattr(motion, speed)} m/s")
     tools = _tools(r, raw, devices)
     perception = _recognition_model(r, _settings(r, raw, "perception", PerceptionConfig))
 
@@ -434,6 +438,7 @@ def _boxes(r: _Reader, entries: list, key: str) -> tuple[WorkspaceBox, ...]:
 
 
 TOOL_KEYS = {"device", "tcp", "mass", "extent", "change_at"}
+MOTION_SPEEDS = ("approach_speed", "place_speed", "descend_speed", "carry_speed_jaws")  # m/s, [motion]
 
 
 def _tools(r: _Reader, raw: dict, devices: dict[str, DeviceConfig]) -> tuple[ToolSpec, ...]:

@@ -173,6 +173,9 @@ def test_motion_settings_are_a_section_with_the_sims_values_as_defaults(tmp_path
     assert (dep.motion.safe_z, dep.motion.approach_speed, dep.motion.flush_clearance) == (0.4, 0.1, 0.0)
     with pytest.raises(ConfigError, match="motion.safe_z"):
         load_deployment(write(tmp_path, SIM + "\n[motion]\nsafe_z = -0.4\n"))
+    # a speed above the envelope's limit would be refused at every such motion: refused at load
+    with pytest.raises(ConfigError, match=r"motion.place_speed: at most safety.max_speed \(1.0 m/s\), got 1.5 m/s"):
+        load_deployment(write(tmp_path, SIM + "\n[motion]\nplace_speed = 1.5\n"))
     # the jaws' opening is the gripper's stroke, not a setting
     with pytest.raises(ConfigError, match="motion.jaw_stroke: unknown key"):
         load_deployment(write(tmp_path, SIM + "\n[motion]\njaw_stroke = 0.11\n"))
