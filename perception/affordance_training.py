@@ -38,7 +38,7 @@ from perception.dataset import _read_label, check_split, read_grasp_labels, read
 from perception.errors import PerceptionInputError
 from perception.metrics import LABEL_BAD, LABEL_GOOD, LABEL_UNLABELLED
 from perception.nets.affordance import GRASP_DOWN_HEAD, GraspFCN, SuctionFCN
-from perception.train_loop import Phase, init_distributed, resolve_device, save_model, train_phase
+from perception.train_loop import Phase, init_distributed, read_model_file, resolve_device, save_model, train_phase
 
 MODEL_FORMAT = "pickfirst-affordance-model/1"
 IGNORE = -1
@@ -307,12 +307,7 @@ def grasp_top1(net: GraspFCN, scenes: list[GraspScene], device: torch.device) ->
 def load_affordance_model(path: str | Path) -> SuctionFCN | GraspFCN:
     """The network of a model file `pickfirst train affordances` wrote, in eval mode."""
     path = Path(path)
-    try:
-        record = torch.load(path, map_location="cpu", weights_only=False)
-    except FileNotFoundError:
-        raise ValueError(f"{path}: no such model file") from None
-    except Exception as exc:
-        raise ValueError(f"{path}: not a model file: {exc}") from exc
+    record = read_model_file(path, "model")
     if not isinstance(record, dict) or record.get("format") != MODEL_FORMAT or record.get("kind") not in KINDS:
         raise ValueError(f"{path}: not an affordance model ({MODEL_FORMAT})")
     c = record["config"]

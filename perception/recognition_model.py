@@ -41,6 +41,7 @@ from perception.errors import PerceptionInputError
 from perception.nets.matching import MatchingNet, normalise, to_embedding
 from perception.nets.resnet import ResNet
 from perception.object_crops import held_crops, product_crop
+from perception.train_loop import read_model_file
 from perception.types import CameraView
 
 log = logging.getLogger(__name__)
@@ -52,12 +53,7 @@ EMBED_BATCH = 128
 def load_model_record(path: str | Path) -> dict:
     """The dict a model file holds, checked; PerceptionInputError naming the file otherwise."""
     path = Path(path)
-    try:
-        record = torch.load(path, map_location="cpu", weights_only=False)
-    except FileNotFoundError:
-        raise PerceptionInputError(f"{path}: no such recognition model file") from None
-    except Exception as exc:
-        raise PerceptionInputError(f"{path}: not a recognition model file ({exc})") from exc
+    record = read_model_file(path, "recognition model")
     if not isinstance(record, dict) or record.get("format") != FORMAT:
         got = record.get("format") if isinstance(record, dict) else type(record).__name__
         raise PerceptionInputError(f"{path}: format {got!r}, expected {FORMAT!r}")

@@ -24,11 +24,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 import torch.distributed as dist
 from torch import nn
+
+from perception.errors import PerceptionInputError
 
 
 @dataclass(frozen=True)
@@ -160,6 +163,18 @@ def train_phase(module: nn.Module, phase: Phase, batch_loss: Callable[[nn.Module
             _save_checkpoint(checkpoint, module, opt, sched, phase, step, rng, gen, distributed)
     module.eval()
     return phase.history
+
+
+def read_model_file(path: str | Path, what: str) -> Any:
+    """What a model file (`save_model`) holds; PerceptionInputError naming the file and `what`
+    it should be ("recognition model", "model") when it is missing or no torch file."""
+    path = Path(path)
+    try:
+        return torch.load(path, map_location="cpu", weights_only=False)
+    except FileNotFoundError:
+        raise PerceptionInputError(f"{path}: no such {what} file") from None
+    except Exception as exc:
+        raise PerceptionInputError(f"{path}: not a {what} file ({exc})") from exc
 
 
 def save_model(record: dict, out: Path, distributed: Distributed) -> None:
