@@ -14,9 +14,11 @@ Exact rules (see docs/perception.md):
   depth: background depth != 0 AND |input depth - background depth| > 0.02 m
   (so a pixel whose depth went missing over a valid background counts as foreground;
   it contributes no point, having no depth, but feeds the missing-depth fill).
-* floor levelling (default, with backgrounds): each camera's pose is first corrected by
-  the rigid transform that puts the floor of its own background capture at z_min
-  (`perception.floor`), because real calibrations disagree by centimetres.
+* pose correction (default, with backgrounds), because real calibrations disagree by
+  centimetres: two or more cameras are registered to each other on their empty-bin
+  captures, floor and walls, and levelled together (`perception.registration`; where
+  that cannot be trusted, the poses as given, the authors' rule); one camera (or
+  `register=False`) is levelled on its own floor (`perception.floor`).
 * a view's point counts towards height when: depth > 0, (x, y) inside the bounds,
   foreground, and height > 0 (with backgrounds) or height > `floor_margin` (without
   backgrounds, where every point above the floor plus the margin is foreground).
@@ -61,6 +63,7 @@ import numpy as np
 from perception.errors import PerceptionInputError
 from perception._linear import pixel_table
 from perception.floor import _cached_floor_correction, _with_pose
+from perception.registration import _cached_registration
 from perception.geometry import MAX_PLAUSIBLE_DEPTH_M, validate_bounds, validate_view
 from perception.types import Bounds, CameraView, Heightmap
 
@@ -390,11 +393,21 @@ class _ViewJob:
     rgbx: np.ndarray  # (H*W, 4): the view's rows of the RGBA buffer _winner_colors reads
 
 
-def _view_job(view: CameraView, bg: CameraView | None, bounds: Bounds, resolution: float, pix_offset: int,
-              rgbx: np.ndarray, p: _Params) -> _ViewJob:
-    """Level the view and its background (when asked) and look up their tables."""
-    if p.level_floor and bg is not None:
-        correction = _cached_floor_correction(bg, bounds)
+def _pose_corrections(pairs: Sequence[tuple[CameraView, CameraView | None]], bounds: Bounds, level_floor: bool,
+                      register: bool) -> list[np.ndarray | None]:
+    """Each view's pose correction: registered (2+ views with backgrounds), levelled, or none."""
+    bgs = [bg for _, bg in pairs]
+    if not level_floor or any(bg is None for bg in bgs):
+        return [None] * len(pairs)
+    if register and len(pairs) > 1:
+        return list(_cached_registration(bgs, bounds).corrections)
+    return [_cached_floor_correction(bg, bounds) for bg in bgs]
+
+
+def _view_job(view: CameraView, bg: CameraView | None, correction: np.ndarray | None, bounds: Bounds,
+              resolution: float, pix_offset: int, rgbx: np.ndarray, p: _Params) -> _ViewJob:
+    """Correct the view's and its background's pose and look up their tables."""
+    if correction is not None:
         view, bg = _with_pose(view, correction), _with_pose(bg, correction)
     t = _grid_tables(view, bounds, resolution, p.shape)
     tb = None
@@ -590,6 +603,7 @@ def fuse_heightmap(
     min_blob_cells: int = 50,
     *,
     level_floor: bool = True,
+    register: bool = True,
     floor_margin: float = 0.01,
     color_threshold: float = COLOR_THRESHOLD,
     depth_threshold: float = DEPTH_THRESHOLD,
@@ -601,11 +615,15 @@ def fuse_heightmap(
     `backgrounds[i]` is the empty-bin capture of `views[i]`'s camera, or None for no
     background subtraction: then points more than `floor_margin` above the floor are
     foreground and missing depth is not filled. `level_floor` (default on; needs
-    backgrounds) first corrects each camera's pose so that the floor of its own
-    empty-bin capture lies at z_min (`perception.floor.floor_correction`, fitted once
-    per camera and background and cached), so cameras whose calibrations disagree on
-    the floor still agree on object heights; off gives the original height =
-    z - z_min with the poses as given. Missing depth is filled at
+    backgrounds) first corrects the cameras' poses from their empty-bin captures, so
+    that cameras whose calibrations disagree still agree on object heights and
+    positions: with two or more views and `register` (default), the cameras are
+    registered to each other on the bin's floor and walls and levelled together
+    (`perception.registration.register_bin_cameras`; where that cannot be trusted, the
+    poses as given, with a warning); otherwise each camera's floor is put at z_min
+    (`perception.floor.floor_correction`). Both are computed once per set of
+    backgrounds and cached. `level_floor=False` gives the original height = z - z_min
+    with the poses as given (the authors' `getHeightmap.m`). Missing depth is filled at
     `fill_missing_height` where no view observed the cell and a view lost depth over
     its background there, on pixels whose colour differs from the background
     (`fill_requires_color`, default; False fills every dropout). `threads` > 1
@@ -636,10 +654,13 @@ def fuse_heightmap(
     # The views' colours end to end, then one black pixel: each view copies its own part.
     rgbx = _scratch.get("rgbx", 4 * (int(offsets[-1]) + 1), np.uint8).reshape(-1, 4)
 
+    corrections = _pose_corrections(pairs, bounds, bool(level_floor), bool(register))
+
     def splat(i: int, grid: _Grid) -> _Grid:
         view, bg = pairs[i]
         own = rgbx[offsets[i]: offsets[i + 1]]
-        _splat_view(grid, _view_job(view, bg, bounds, float(resolution), int(offsets[i]), own, params), params)
+        job = _view_job(view, bg, corrections[i], bounds, float(resolution), int(offsets[i]), own, params)
+        _splat_view(grid, job, params)
         return grid
 
     workers = _workers(len(pairs), threads)

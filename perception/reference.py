@@ -15,6 +15,7 @@ import numpy as np
 from perception.floor import _correction_from_plane, corrected_view, estimate_floor_plane
 from perception.geometry import backproject, transform_points, validate_bounds, validate_view
 from perception.heightmap import foreground_mask
+from perception.registration import register_bin_cameras
 from perception.types import Heightmap
 
 
@@ -29,7 +30,8 @@ def _drop_small_blobs(mask: np.ndarray, min_cells: int) -> np.ndarray:
 
 
 def fuse_heightmap_reference(views, backgrounds, bounds, resolution=0.002, fill_missing_height=0.03,
-                             min_blob_cells=50, *, level_floor=True, floor_margin=0.01, color_threshold=0.3,
+                             min_blob_cells=50, *, level_floor=True, register=True, floor_margin=0.01,
+                             color_threshold=0.3,
                              depth_threshold=0.02, fill_requires_color=True) -> Heightmap:
     """`heightmap.fuse_heightmap`, the plain way: one view at a time, float64 world points."""
     bounds = validate_bounds(bounds)
@@ -50,10 +52,15 @@ def fuse_heightmap_reference(views, backgrounds, bounds, resolution=0.002, fill_
         ok = np.isfinite(c) & np.isfinite(r) & (c >= 0) & (c < cols) & (r >= 0) & (r < rows)
         return ok, (r * cols + c)[ok].astype(np.int64)
 
+    registration = None
+    if level_floor and register and backgrounds is not None and len(views) > 1:
+        registration = register_bin_cameras(backgrounds, bounds)  # the method itself, not re-derived here
     for i, view in enumerate(views):
         view = validate_view(view, f"views[{i}]")
         bg = None if backgrounds is None else validate_view(backgrounds[i], f"backgrounds[{i}]")
-        if level_floor and bg is not None:
+        if registration is not None:
+            view, bg = corrected_view(view, registration.corrections[i]), corrected_view(bg, registration.corrections[i])
+        elif level_floor and bg is not None:
             correction = _correction_from_plane(estimate_floor_plane(bg, bounds), bounds)  # fitted afresh
             view, bg = corrected_view(view, correction), corrected_view(bg, correction)
         pts = transform_points(backproject(view.depth, view.K).astype(np.float64), view.cam_to_world).reshape(-1, 3)

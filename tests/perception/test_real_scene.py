@@ -152,8 +152,9 @@ def test_grasp_proposals_lie_in_the_bin_on_objects(real_grasps, fused, arc_two_v
         assert 0.03 - 1e-6 <= p.width <= 0.11 + 1e-6 and 0 <= p.angle < np.pi
         assert p.primitive in PRIMITIVES and 0 < p.score <= 1
         col, row = p.pixel
-        # The centre is on an object standing >= 2 cm above where the fingers go.
-        assert gmap.object_height[row, col] >= 0.02
+        # The centre is on an object standing >= 2 cm above where the fingers go (within
+        # 4 mm: a centre may fall in a gap of the object, such as the glass's dropouts).
+        assert gmap.object_height[max(row - 2, 0): row + 3, max(col - 2, 0): col + 3].max() >= 0.02
         assert (fused.foreground | fused.filled)[max(row - 2, 0): row + 3, max(col - 2, 0): col + 3].any()
     scores = [p.score for p in props]
     assert scores == sorted(scores, reverse=True)
