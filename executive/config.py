@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -87,12 +88,18 @@ class PerceptionConfig:
     floor_grasp_height: float = 0.008  # metres: a thin object this tall, fingers on the floor beside it (0 = off)
     recognizer: str = "colour"  # "colour": the training-free matcher; else a trained model's method (docs/recognition-nets.md)
     recognition_model: str = ""  # its model file, relative to the deployment file ("" = the model shipped for "two-stage")
+    suction: str = "baseline"  # suction affordances: "baseline" (normal variance) or "fcn" (a trained SuctionFCN)
+    suction_model: str = ""  # the FCN's model file, relative to the deployment file ("" = the shipped one)
+    grasp: str = "baseline"  # grasp scores: "baseline" (the geometry's) or "fcn" (a trained GraspFCN re-scores them)
+    grasp_model: str = ""  # the FCN's model file, as suction_model
+    device: str = "cpu"  # where the trained networks run: "cpu", "cuda" or "cuda:N"
 
     #: Fields that may be 0 (every other number must be positive).
     MAY_BE_ZERO = ("lip_margin_px", "finger_margin", "floor_grasp_height")
     #: The values a text field may take (None: any text).
     CHOICES = {"recognizer": ("colour", "nn", "siamese", "two-stream", "ge", "n-net", "k-net", "two-stage"),
-               "recognition_model": None}
+               "recognition_model": None, "suction": ("baseline", "fcn"), "suction_model": None,
+               "grasp": ("baseline", "fcn"), "grasp_model": None, "device": None}
 
 
 @dataclass
@@ -279,7 +286,7 @@ def parse_deployment(raw: dict[str, Any], path: Path) -> Deployment:
             raise r.fail(f"motion.{speed}", f"at most safety.max_speed ({safety.max_speed} m/s), "
                                             f"got {getattr(motion, speed)} m/s")
     tools = _tools(r, raw, devices)
-    perception = _recognition_model(r, _settings(r, raw, "perception", PerceptionConfig))
+    perception = _affordance_models(r, _recognition_model(r, _settings(r, raw, "perception", PerceptionConfig)))
 
     sections = {}
     for sec, spec in backend_sections.items():
@@ -312,6 +319,40 @@ def _recognition_model(r: _Reader, perception: PerceptionConfig) -> PerceptionCo
     if not path.is_file():
         raise r.fail("perception.recognition_model", f"no model file at {path}")
     return dataclasses.replace(perception, recognition_model=str(path))
+
+
+#: The models `suction = "fcn"` / `grasp = "fcn"` use when the deployment names none (docs/affordance-nets.md).
+SHIPPED_AFFORDANCE_MODELS = {
+    "suction": Path(__file__).resolve().parents[1] / "perception" / "models" / "suction-fcn.pt",
+    "grasp": Path(__file__).resolve().parents[1] / "perception" / "models" / "grasp-fcn.pt",
+}
+
+
+def _affordance_models(r: _Reader, perception: PerceptionConfig) -> PerceptionConfig:
+    """The model files of `suction = "fcn"` / `grasp = "fcn"`, resolved like the recognition model; they must exist."""
+    device = perception.device
+    if not re.fullmatch(r"cpu|cuda(:\d+)?", device):
+        raise r.fail("perception.device", f"expected 'cpu', 'cuda' or 'cuda:N', got {device!r}")
+    changes = {}
+    for kind in ("suction", "grasp"):
+        key = f"{kind}_model"
+        given = getattr(perception, key)
+        if getattr(perception, kind) != "fcn":
+            if given:
+                raise r.fail(f"perception.{key}", f"a model file, but {kind} = {getattr(perception, kind)!r} "
+                                                   f"does not use one (set {kind} = \"fcn\")")
+            continue
+        if given:
+            path = Path(given).expanduser()
+            if not path.is_absolute():
+                path = (r.path.parent / path).resolve()
+        else:
+            path = SHIPPED_AFFORDANCE_MODELS[kind]
+        if not path.is_file():
+            raise r.fail(f"perception.{key}", f"no model file at {path} "
+                                              f"(pickfirst train affordances --kind {kind} --out FILE)")
+        changes[key] = str(path)
+    return dataclasses.replace(perception, **changes)
 
 
 def _faults(r: _Reader, raw: dict, devices: dict[str, DeviceConfig]) -> tuple[FaultSpec, ...]:

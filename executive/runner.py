@@ -38,6 +38,7 @@ from executive.clock import Clock, SourceClock, WallClock
 from executive.config import ConfigError, Deployment
 from executive.control import RunControl
 from executive.planner import Planner
+from executive.affordance_nets import build_affordance_nets
 from executive.recognizers import build_recognizer
 from executive.state import UNKNOWN, StateTracker, matches_truth
 from executive.task_kinds import PickTask, StowTask
@@ -162,10 +163,12 @@ def run_task(deployment: Deployment, options: RunOptions, say: Callable[[str], N
         masses = {it.name: it.mass for it in items}
         setup = kind.setup(cell, planner, masses, run_dir)
         state, goal, initial, where = setup.state, setup.goal, setup.initial, setup.where
+        nets = _affordance_nets(deployment)
         task = TaskContext(
             cell=cell.without_ground_truth(), planner=planner, clock=clock, budget_s=budget,
             perception=_perception_settings(deployment),
             recognizer=_recognizer(deployment, items),
+            suction_net=nets[0], grasp_net=nets[1],
             masses=masses, state=state, started_at=clock.now(), goal=goal,
             product_images={it.name: list(it.images) for it in items},
             tick_s=deployment.run.tick_s, max_attempts=deployment.run.max_attempts, policy=deployment.policy,
@@ -177,7 +180,10 @@ def run_task(deployment: Deployment, options: RunOptions, say: Callable[[str], N
                   "task": {"kind": options.task, "budget_s": budget, "seed": options.seed, "objects": options.objects},
                   "run_id": run_id,
                   "recognizer": {"kind": deployment.perception.recognizer,
-                                 "model": deployment.perception.recognition_model or None}}
+                                 "model": deployment.perception.recognition_model or None},
+                  "affordances": {kind: {"kind": getattr(deployment.perception, kind),
+                                         "model": getattr(deployment.perception, f"{kind}_model") or None}
+                                  for kind in ("suction", "grasp")}}
         header["task"].update(kind.header())
         recorder = TraceRecorder(run_dir / "trace.jsonl", tree, header, clock, artifacts=True,
                                  attempt=lambda: task.cycles)
@@ -282,9 +288,19 @@ def _perception_settings(deployment: Deployment) -> PerceptionSettings:
 
 def _recognizer(deployment: Deployment, items) -> Any:
     try:
-        return build_recognizer(deployment.perception, [(it.name, it.images) for it in items])
+        return build_recognizer(deployment.perception, [(it.name, it.images) for it in items],
+                                deployment.perception.device)
     except PerceptionInputError as exc:  # a model file that is not what the deployment says
         raise ConfigError(deployment.path, "perception.recognition_model", str(exc)) from exc
+
+
+def _affordance_nets(deployment: Deployment) -> tuple[Any, Any]:
+    try:
+        return build_affordance_nets(deployment.perception)
+    except ValueError as exc:  # a model file of the wrong kind, unreadable, or a device not here
+        p = deployment.perception
+        key = "perception.grasp_model" if p.grasp == "fcn" and p.grasp_model in str(exc) else "perception.suction_model"
+        raise ConfigError(deployment.path, key, str(exc)) from exc
 
 
 def _task_clock(deployment: Deployment, cell: Cell) -> Clock:

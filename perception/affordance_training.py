@@ -191,7 +191,9 @@ class AffordanceTrainer:
             extra = {"views": len(self.train_index), "validation_views": len(self.val_index)}
         else:
             net, history = self._train_grasp()
-            extra = {"heightmaps": len(self.train_index), "validation_heightmaps": len(self.val_index)}
+            # the data sets hold no flush-grasp attempts yet: only the grasp-down head learns
+            extra = {"heightmaps": len(self.train_index), "validation_heightmaps": len(self.val_index),
+                     "heads": ["grasp-down"]}
         record = {"format": MODEL_FORMAT, "kind": c.kind, "config": asdict(c),
                   "state_dict": {k: v.cpu() for k, v in net.state_dict().items()}, "history": history,
                   "trained": {"seconds": round(time.monotonic() - start, 1), "steps": c.steps, **extra}}
@@ -306,6 +308,11 @@ def grasp_top1(net: GraspFCN, scenes: list[GraspScene], device: torch.device) ->
 
 def load_affordance_model(path: str | Path) -> SuctionFCN | GraspFCN:
     """The network of a model file `pickfirst train affordances` wrote, in eval mode."""
+    return read_affordance_model(path)[0]
+
+
+def read_affordance_model(path: str | Path) -> tuple[SuctionFCN | GraspFCN, dict]:
+    """(network in eval mode, the file's record less its weights)."""
     path = Path(path)
     record = read_model_file(path, "model")
     if not isinstance(record, dict) or record.get("format") != MODEL_FORMAT or record.get("kind") not in KINDS:
@@ -316,7 +323,7 @@ def load_affordance_model(path: str | Path) -> SuctionFCN | GraspFCN:
     else:
         net = GraspFCN(int(c["depth"]), int(c["width"]), rotations=16, scale=float(c["scale"]))
     net.load_state_dict(record["state_dict"])
-    return net.eval()
+    return net.eval(), {k: v for k, v in record.items() if k != "state_dict"}
 
 
 def load_suction_model(path: str | Path) -> SuctionFCN:

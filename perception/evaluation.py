@@ -9,8 +9,10 @@ and as spaced proposals. Counts are pooled over the split (perception.metrics.po
 before any precision is taken, as the original evaluate.m does.
 
 A trained suction FCN (`suction_model`, `pickfirst train affordances`) adds a row in the
-same run, on the same views: its dense map scored as the baseline's is. (The grasp FCN's
-row, and the physical column, are to come: docs/affordance-nets.md.)
+same run, on the same views: its dense map scored as the baseline's is. A trained grasp
+FCN (`grasp_model`) adds one too: every grasp the geometry can make on the saved
+heightmap, ranked by the network (`perception.affordance_model.GraspNet.rescore`). The
+physical column (each method's picks tried in the cell) is `executive.physical_trials`.
 """
 from __future__ import annotations
 
@@ -55,11 +57,13 @@ class AffordanceEvaluation:
     grasp_labels: dict[str, int] = field(default_factory=lambda: {"good": 0, "bad": 0})  # one per attempt
     seconds: float = 0.0
     networks: dict[str, dict[str, Counts]] = field(default_factory=dict)  # row -> suction counts of a trained FCN
+    grasp_networks: dict[str, dict[str, Counts]] = field(default_factory=dict)  # row -> grasp counts of a trained FCN
 
     def results(self) -> dict[str, dict[str, dict[str, Counts]]]:
         """{method: {"suction": counts, "grasp": counts}}, as perception.metrics.table_markdown takes."""
         out = {METHODS[k]: {"suction": self.suction[k], "grasp": self.grasp[k]} for k in KINDS}
         out.update({row: {"suction": counts} for row, counts in self.networks.items()})
+        out.update({row: {"grasp": counts} for row, counts in self.grasp_networks.items()})
         return out
 
     def as_dict(self) -> dict:
@@ -71,7 +75,8 @@ class AffordanceEvaluation:
             "grasp_trials": sum(self.grasp_labels.values()), "grasp_labels": dict(self.grasp_labels),
             "counts": {**{METHODS[k]: {"suction": counts(self.suction[k]), "grasp": counts(self.grasp[k])}
                           for k in KINDS},
-                       **{row: {"suction": counts(c)} for row, c in self.networks.items()}},
+                       **{row: {"suction": counts(c)} for row, c in self.networks.items()},
+                       **{row: {"grasp": counts(c)} for row, c in self.grasp_networks.items()}},
         }
 
 
@@ -96,8 +101,8 @@ def _add(total: dict[str, dict[str, Counts]], sample: dict[str, dict[str, Counts
 
 def evaluate_split(root: str | Path, split: str = "test", progress: Callable[[str], None] | None = None,
                    suction_model: str | Path | None = None, device: str = "cpu",
-                   suction_labels: str = "trials") -> AffordanceEvaluation:
-    """Score both baselines (and a trained suction FCN, if given) on every scene of
+                   suction_labels: str = "trials", grasp_model: str | Path | None = None) -> AffordanceEvaluation:
+    """Score both baselines (and trained suction and grasp FCNs, if given) on every scene of
     `root/split` (checked complete first). `suction_labels`: "trials" (`label/`, the
     physical attempts) or "seal" (`label-seal/`, the seal model every few pixels)."""
     if suction_labels not in ("trials", "seal"):
@@ -107,6 +112,8 @@ def evaluate_split(root: str | Path, split: str = "test", progress: Callable[[st
     ev = AffordanceEvaluation(split)
     fcn = _suction_fcn(suction_model, device) if suction_model is not None else None
     row = f"suction FCN ({Path(suction_model).name}), dense map" if suction_model is not None else ""
+    gnet = _grasp_net(grasp_model, device) if grasp_model is not None else None
+    grow = f"grasp FCN ({Path(grasp_model).name}), feasible grasps ranked" if grasp_model is not None else ""
     for n, scene in enumerate(scenes, 1):
         info = read_scene(folder, scene)
         for name in info.samples:
@@ -122,7 +129,12 @@ def evaluate_split(root: str | Path, split: str = "test", progress: Callable[[st
             ev.views += 1
         ev.suction_trials += info.suction_trials
         labels = read_grasp_labels(folder, scene)
-        _add(ev.grasp, grasp_counts(read_heightmap(folder, info), labels))
+        heightmap = read_heightmap(folder, info)
+        _add(ev.grasp, grasp_counts(heightmap, labels))
+        if gnet is not None:
+            mine = grasp_proposal_counts(grasp_proposals(gnet.rescore(grasp_affordance(heightmap)), **ALL_GRASPS),
+                                         labels)
+            ev.grasp_networks[grow] = pool([ev.grasp_networks[grow], mine]) if grow in ev.grasp_networks else mine
         ev.grasp_labels["good"] += sum(lab.good for lab in labels)
         ev.grasp_labels["bad"] += sum(not lab.good for lab in labels)
         ev.scenes += 1
@@ -152,6 +164,12 @@ def _suction_fcn(path: str | Path, device: str):
     return load_suction_model(path).to(torch.device(device))
 
 
+def _grasp_net(path: str | Path, device: str):
+    from perception.affordance_model import GraspNet  # torch only when a network is scored
+
+    return GraspNet.load(path, device)
+
+
 def _fcn_map(net, view, device: str) -> np.ndarray:
     import torch
 
@@ -172,5 +190,8 @@ def counts_markdown(ev: AffordanceEvaluation) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     for row, c in ev.networks.items():
         cells = [row] + [f"{c[s].tp}/{c[s].tp + c[s].fp}" for s in SELECTIONS] + ["-"] * len(SELECTIONS)
+        lines.append("| " + " | ".join(cells) + " |")
+    for row, c in ev.grasp_networks.items():
+        cells = [row] + ["-"] * len(SELECTIONS) + [f"{c[s].tp}/{c[s].tp + c[s].fp}" for s in SELECTIONS]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -18,6 +18,8 @@ ALLOWED = {
     # the `pickfirst sim ...` tools (data generation) drive the simulator itself: the one
     # executive module allowed to import sim (docs/architecture.md)
     "executive.commands.sim": {"trees", "hal", "perception", "sim"},
+    # the physical column of `pickfirst eval affordances`: rebuilds test scenes, tries picks
+    "executive.physical_trials": {"perception", "sim"},
 }
 
 
@@ -44,6 +46,8 @@ def owner(path: Path) -> str:
         return "hal.backends"
     if rel == ("executive", "commands", "sim.py"):
         return "executive.commands.sim"
+    if rel == ("executive", "physical_trials.py"):
+        return "executive.physical_trials"
     return rel[0]
 
 

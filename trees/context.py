@@ -138,6 +138,8 @@ class TaskContext:
     motion: MotionSettings = field(default_factory=MotionSettings)
     policy: PolicySettings = field(default_factory=PolicySettings)
     recognizer: Any = None  # view_distances + temperature: ProductIndex or LearnedRecognizer (executive.recognizers)
+    suction_net: Any = None  # a trained suction FCN (perception.affordance_model.SuctionNet); None: the baseline
+    grasp_net: Any = None  # a trained grasp FCN (perception.affordance_model.GraspNet); None: the baseline
     masses: dict[str, float] = field(default_factory=dict)  # catalog weights, kg
     state: StateLike | None = None  # what is where; None: not tracked
     goal: GoalLike | None = None  # what the task wants; None: stow from the cell's source

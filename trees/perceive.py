@@ -119,20 +119,24 @@ class ProposeSuction(TaskBehaviour):
             self.feedback_message = f"source empty ({occupied} occupied cells)"
             return Status.FAILURE
         proposals = []
-        for i, view in enumerate(views):
-            objects = object_mask(view, inner)
-            mask = objects
-            if settings.lip_margin_px > 0:  # keep the cup's lip on the object: no spot at its very edge
-                k = 2 * settings.lip_margin_px + 1
-                mask = cv2.erode(objects.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
-            smap = suction_affordance(view, foreground=mask)
+        objects = [object_mask(view, inner) for view in views]
+        masks = objects
+        if settings.lip_margin_px > 0:  # keep the cup's lip on the object: no spot at its very edge
+            k = 2 * settings.lip_margin_px + 1
+            masks = [cv2.erode(o.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool) for o in objects]
+        net = self.task.suction_net
+        if net is not None:  # every view in one forward pass
+            smaps = net.maps(views, masks)
+        else:
+            smaps = [suction_affordance(view, foreground=mask) for view, mask in zip(views, masks)]
+        for i, (view, smap) in enumerate(zip(views, smaps)):
             found = suction_proposals(smap, max_proposals=settings.max_proposals,
                                       min_distance_px=settings.proposal_spacing_px, bounds=inner,
                                       peaks_only=False, view_index=i)
             if settings.seal_check and found:
                 # would the cup really seal there? lip ring, approach corridor, torque, from the depth
                 others = [v for j, v in enumerate(views) if j != i]
-                found = seal_quality(view, found, objects, context_views=others, keep_rejected=True)
+                found = seal_quality(view, found, objects[i], context_views=others, keep_rejected=True)
             proposals.extend(self._doubt_leaky_looks(view, found))
         proposals.sort(key=lambda p: -p.score)
         self.bb.source_empty = False
@@ -172,6 +176,8 @@ class ProposeGrasps(TaskBehaviour):
         floor_hill = settings.floor_grasp_height or None  # thin objects lying flat: fingers down to the floor
         gmap = grasp_affordance(self.bb.heightmap, wall_margin=WALL_MARGIN, finger_width=finger,
                                 floor_hill=floor_hill)
+        if self.task.grasp_net is not None:  # the network scores the grasps the geometry can make
+            gmap = self.task.grasp_net.rescore(gmap)
         grasps = grasp_proposals(gmap, max_proposals=settings.max_grasp_proposals,
                                  min_distance_px=settings.grasp_spacing_cells)
         # a flush grasp closes from the full opening: not where that sweeps a neighbour in

@@ -148,6 +148,37 @@ def test_recognizer_and_its_model_file(tmp_path):
     assert dep.perception.recognition_model == str(SHIPPED_RECOGNITION_MODEL)  # the model in the package
 
 
+def test_affordance_methods_and_their_model_files(tmp_path):
+    from executive.config import SHIPPED_AFFORDANCE_MODELS
+
+    dep = load_deployment(write(tmp_path, SIM))
+    assert (dep.perception.suction, dep.perception.grasp, dep.perception.device) == ("baseline", "baseline", "cpu")
+    (tmp_path / "nets").mkdir()
+    for name in ("s.pt", "g.pt"):
+        (tmp_path / "nets" / name).write_bytes(b"x")
+    dep = load_deployment(write(tmp_path, SIM + '\n[perception]\nsuction = "fcn"\nsuction_model = "nets/s.pt"\n'
+                                                'grasp = "fcn"\ngrasp_model = "nets/g.pt"\ndevice = "cuda:1"\n'))
+    assert dep.perception.suction_model == str(tmp_path / "nets" / "s.pt")  # beside the deployment file
+    assert dep.perception.grasp_model == str(tmp_path / "nets" / "g.pt") and dep.perception.device == "cuda:1"
+    bad = {
+        'suction = "cnn"\n': r"perception.suction: expected one of 'baseline', 'fcn', got 'cnn'",
+        'grasp = "fcn"\ngrasp_model = "missing.pt"\n': r"perception.grasp_model: no model file at .*missing.pt "
+                                                      r"\(pickfirst train affordances --kind grasp",
+        'suction_model = "nets/s.pt"\n': r"perception.suction_model: a model file, but suction = 'baseline' does not use one",
+        'device = "gpu"\n': r"perception.device: expected 'cpu', 'cuda' or 'cuda:N', got 'gpu'",
+    }
+    for text, message in bad.items():
+        with pytest.raises(ConfigError, match=message):
+            load_deployment(write(tmp_path, SIM + "\n[perception]\n" + text))
+    for kind, shipped in SHIPPED_AFFORDANCE_MODELS.items():  # "" = the model shipped in the package, if any
+        text = SIM + f'\n[perception]\n{kind} = "fcn"\n'
+        if shipped.is_file():
+            assert getattr(load_deployment(write(tmp_path, text)).perception, f"{kind}_model") == str(shipped)
+        else:
+            with pytest.raises(ConfigError, match=rf"perception.{kind}_model: no model file at .*{kind}-fcn.pt"):
+                load_deployment(write(tmp_path, text))
+
+
 def test_the_trees_thresholds_are_a_policy_section_and_checked(tmp_path):
     assert load_deployment(DEFAULT_DEPLOYMENT).policy.presentations == 2  # the defaults without a section
     dep = load_deployment(write(tmp_path, SIM + "\n[policy]\npresentations = 3\nback_in_source_g = 35.0\n"))

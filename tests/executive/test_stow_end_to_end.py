@@ -100,6 +100,31 @@ def test_the_learned_two_stage_recognizer_runs_in_the_tree(tmp_path):
     assert summary["recognition_correct"] >= len(events) - 1
 
 
+def test_the_affordance_networks_run_in_the_tree(tmp_path):
+    """[perception] suction = "fcn", grasp = "fcn" with model files: the tree's proposals
+    come from the networks (an untrained tiny pair here: bookkeeping, not skill), every
+    view in one pass; the trace says which models; every object is accounted for."""
+    import torch
+
+    from perception.affordance_training import MODEL_FORMAT
+    from perception.nets.affordance import GraspFCN, SuctionFCN
+
+    torch.manual_seed(0)
+    for kind, net in (("suction", SuctionFCN(18, 4, 0.5)), ("grasp", GraspFCN(18, 4, 16, 0.5))):
+        torch.save({"format": MODEL_FORMAT, "kind": kind, "config": {"depth": 18, "width": 4, "scale": 0.5},
+                    "state_dict": net.state_dict(), "trained": {"steps": 0}}, tmp_path / f"{kind}.pt")
+    extra = ('\n[perception]\nsuction = "fcn"\nsuction_model = "../suction.pt"\n'
+             'grasp = "fcn"\ngrasp_model = "../grasp.pt"\n')
+    path = blob_deployment(DEFAULT_DEPLOYMENT, tmp_path / "deployments", extra=extra)
+    summary, _ = stow(tmp_path, seed=3, objects=2, run_id="fcn", deployment=path)
+    records = read_trace(tmp_path / "fcn" / "trace.jsonl")
+    assert records[0]["affordances"] == {"suction": {"kind": "fcn", "model": str(tmp_path / "suction.pt")},
+                                         "grasp": {"kind": "fcn", "model": str(tmp_path / "grasp.pt")}}
+    assert summary["attempts_total"] >= 1
+    assert summary["state_matches_truth"] is True
+    assert summary["objects_stowed"] + len(summary["remaining"]) == 2
+
+
 def test_budget_spent_finishes_cleanly_and_lists_what_remains(tmp_path):
     dep = load_deployment(blob_deployment(DEFAULT_DEPLOYMENT, tmp_path))
     summary = run_task(dep, RunOptions(seed=3, objects=4, budget_s=5.0, runs_dir=tmp_path, run_id="r"),
