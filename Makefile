@@ -12,7 +12,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip==24.3.1
-	$(BIN)/python -m pip install --quiet -e '.[dev,realsense]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,realsense,ray]'
 	touch $(STAMP)
 
 # What some tests need from the system: libusb for pyrealsense2 (the RealSense tests on

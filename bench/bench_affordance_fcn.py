@@ -1,7 +1,7 @@
 """Benchmark: the affordance FCNs (perception/nets/affordance.py) against the geometric
 baselines, in the same run, on the real ARC capture.
 
-    python bench/bench_affordance_fcn.py [--runs N] [--device cpu|cuda] [--depth 18] [--widths 16,64]
+    python bench/bench_affordance_fcn.py [--runs N] [--device cpu|cuda] [--depth 18] [--widths 16,64] [--strides 32,8]
 
 Prints the machine, then median [p10, p90] milliseconds of:
 - the suction FCN on one 640 x 480 view, and on every view of the capture in one batch,
@@ -13,7 +13,8 @@ The ratio is the baseline's median over the FCN's (below 1: the FCN is slower). 
 reports 0.06 s per suction image and 16 x 0.05 s for the grasp rotations on a GPU; the
 lines say how this run compares. The networks are untrained here: speed does not depend
 on the weights. `width` 64 is torchvision's ResNet width (the paper's towers); 16 is what
-pickfirst trains on a 2-core CPU. Exit status 0 (no target on a CPU; the GPU figures are
+pickfirst trains on a 2-core CPU; output stride 8 (dilated trunks) is what the trained
+models use, 32 the paper's. Exit status 0 (no target on a CPU; the GPU figures are
 reported against the paper's).
 Data: $PICKFIRST_ARC_DATA, else <repo>/../shared/data/arc2017.
 """
@@ -72,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--device", default="cpu", help="cpu or cuda")
     ap.add_argument("--depth", type=int, default=18, help="ResNet depth of the towers (18, 34, 50, 101)")
     ap.add_argument("--widths", default="16,64", help="comma-separated ResNet widths (64: torchvision's)")
+    ap.add_argument("--strides", default="32,8", help="comma-separated output strides of the towers (32, 16, 8)")
     args = ap.parse_args(argv)
     if args.runs < 1:
         ap.error("--runs must be >= 1")
@@ -89,19 +91,23 @@ def main(argv: list[str] | None = None) -> int:
     baseline_suction = lambda: suction_affordance(views[0], bgs[0])  # noqa: E731
     baseline_grasp = lambda: grasp_affordance(hm)  # noqa: E731
     for width in (int(w) for w in args.widths.split(",")):
-        for scale in (1.0, 0.5):
-            net = SuctionFCN(args.depth, width, scale).to(device).eval()
-            one = compare(baseline_suction, _timed(lambda: net.affordance(color[:1], depth[:1]), device), args.runs)
-            fcn_ms = one["reference"][0]
-            print(_versus(f"suction FCN r{args.depth} w{width} x{scale:g}, 1 view", one))
-            batch = compare(_timed(lambda: net.affordance(color, depth), device), None, args.runs)
-            print(report(f"suction FCN r{args.depth} w{width} x{scale:g}, {len(views)} views batched", batch))
-            print(f"    {fcn_ms / PAPER_SUCTION_MS:.1f} times the paper's {PAPER_SUCTION_MS:.0f} ms per image (its GPU)")
-        net = GraspFCN(args.depth, width, rotations=16).to(device).eval()
-        g = compare(baseline_grasp, _timed(lambda: net(hm_color, hm_height), device), max(1, args.runs // 2))
-        fcn_ms = g["reference"][0]
-        print(_versus(f"grasp FCN r{args.depth} w{width}, 16 rotations {hm.height.shape[0]}x{hm.height.shape[1]}", g))
-        print(f"    {fcn_ms / PAPER_GRASP_MS:.1f} times the paper's 16 x 50 ms (its GPU)")
+        for stride in (int(s) for s in args.strides.split(",")):
+            for scale in (1.0, 0.5):
+                net = SuctionFCN(args.depth, width, scale, output_stride=stride).to(device).eval()
+                one = compare(baseline_suction, _timed(lambda: net.affordance(color[:1], depth[:1]), device), args.runs)
+                fcn_ms = one["reference"][0]
+                tag = f"r{args.depth} w{width} os{stride} x{scale:g}"
+                print(_versus(f"suction FCN {tag}, 1 view", one))
+                batch = compare(_timed(lambda: net.affordance(color, depth), device), None, args.runs)
+                print(report(f"suction FCN {tag}, {len(views)} views batched", batch))
+                print(f"    {fcn_ms / PAPER_SUCTION_MS:.1f} times the paper's {PAPER_SUCTION_MS:.0f} ms per image (its GPU)")
+            for scale in (1.0, 0.5):
+                net = GraspFCN(args.depth, width, rotations=16, scale=scale, output_stride=stride).to(device).eval()
+                g = compare(baseline_grasp, _timed(lambda: net(hm_color, hm_height), device), max(1, args.runs // 2))
+                fcn_ms = g["reference"][0]
+                print(_versus(f"grasp FCN r{args.depth} w{width} os{stride} x{scale:g}, 16 rotations "
+                              f"{hm.height.shape[0]}x{hm.height.shape[1]}", g))
+                print(f"    {fcn_ms / PAPER_GRASP_MS:.1f} times the paper's 16 x 50 ms (its GPU)")
     return 0
 
 

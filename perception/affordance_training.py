@@ -52,6 +52,7 @@ class AffordanceTrainConfig:
     depth: int = 18
     width: int = 16
     scale: float = 0.5  # the towers at half resolution: 4x less work on a 2-core CPU
+    output_stride: int = 8  # the trunks' (32 = the paper's: maps from 1/32 of the towers' input, too coarse here)
     steps: int = 1000
     batch: int = 2  # views per step and process
     lr: float = 1e-3
@@ -204,7 +205,7 @@ class AffordanceTrainer:
 
     def _train_suction(self):
         c = self.config
-        net = SuctionFCN(c.depth, c.width, c.scale).to(self.device)
+        net = SuctionFCN(c.depth, c.width, c.scale, c.output_stride).to(self.device)
         weights = self.weights.to(self.device)
         views, index = self.views, self.train_index
 
@@ -224,7 +225,7 @@ class AffordanceTrainer:
 
     def _train_grasp(self):
         c = self.config
-        net = GraspFCN(c.depth, c.width, rotations=16, scale=c.scale).to(self.device)
+        net = GraspFCN(c.depth, c.width, rotations=16, scale=c.scale, output_stride=c.output_stride).to(self.device)
         weights = self.weights.to(self.device)
         scenes, index = self.scenes, self.train_index
         held = [scenes[i] for i in self.val_index]
@@ -318,10 +319,11 @@ def read_affordance_model(path: str | Path) -> tuple[SuctionFCN | GraspFCN, dict
     if not isinstance(record, dict) or record.get("format") != MODEL_FORMAT or record.get("kind") not in KINDS:
         raise ValueError(f"{path}: not an affordance model ({MODEL_FORMAT})")
     c = record["config"]
+    stride = int(c.get("output_stride", 32))  # files from before the setting: the paper's 32
     if record["kind"] == "suction":
-        net: SuctionFCN | GraspFCN = SuctionFCN(int(c["depth"]), int(c["width"]), float(c["scale"]))
+        net: SuctionFCN | GraspFCN = SuctionFCN(int(c["depth"]), int(c["width"]), float(c["scale"]), stride)
     else:
-        net = GraspFCN(int(c["depth"]), int(c["width"]), rotations=16, scale=float(c["scale"]))
+        net = GraspFCN(int(c["depth"]), int(c["width"]), rotations=16, scale=float(c["scale"]), output_stride=stride)
     net.load_state_dict(record["state_dict"])
     return net.eval(), {k: v for k, v in record.items() if k != "state_dict"}
 

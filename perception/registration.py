@@ -14,16 +14,19 @@ Method (`register_bin_cameras`), on the empty-bin captures only:
 2. Cloud of each levelled background: every `stride`-th pixel inside the bounds grown
    by `margin` in x-y (floor and walls), from 3 cm under the floor to the top of the
    bounds; normals from the organised image (`normals.estimate_normals`).
-3. Align every other camera to the first (the reference) by trimmed point-to-plane ICP
-   in all six degrees of freedom, turns about the bin's bottom centre: nearest
-   neighbours (a FLANN k-d tree) within a distance that shrinks from 3 cm to 1.5 cm,
-   the linearised least-squares step, until the step is under 0.1 mm and 0.01 degrees.
+3. Align every other camera to the first (the reference) by trimmed symmetric
+   point-to-plane ICP in all six degrees of freedom, turns about the bin's bottom
+   centre: exact nearest neighbours (FLANN's single k-d tree: deterministic) within 2 cm
+   and seen from the same side, the linearised least-squares step, until the step is
+   under 0.02 mm and 0.002 degrees; then the reverse alignment, which must agree.
 4. Keep the cameras' mean in x, y and turn (the reference is not known to be better
-   than the others, so no camera's calibration is preferred), then level the union of
-   all registered floors once (`floor._correction_from_plane`).
+   than the others, so no camera's calibration is preferred), then level the mean of
+   the registered cameras' floor planes once (`floor._correction_from_plane`).
 
-A registration that cannot be trusted (too little overlap, too few wall points in x
-or in y, a median residual over 1 cm, or a correction over 10 cm or 10 degrees) is
+A registration that cannot be trusted (too little overlap; a pose parameter the matched
+surfaces leave loose, as a floor without walls leaves x, y and the turn; a median
+residual over 1 cm; a correction over 10 cm or 10 degrees; the two directions
+disagreeing by more than 5 mm or 1 degree) is
 refused with its reason (`Registration.failure`); the fusion then falls back to each
 camera levelled on its own floor (heights right, x-y as calibrated) and says so once in
 the log. (The authors' rule, the poses as given, is no better in x-y and is off in
@@ -214,12 +217,14 @@ def _icp(src: np.ndarray, src_normals: np.ndarray, dst: np.ndarray, dst_normals:
     """
     if len(src) < MIN_INLIERS or len(dst) < MIN_INLIERS:
         return np.eye(4), math.inf, 0, f"too few bin points ({len(src)} and {len(dst)}, need {MIN_INLIERS})"
-    index = cv2.flann_Index(dst.astype(np.float32), dict(algorithm=1, trees=4))
+    # FLANN's single k-d tree (algorithm 4): exact and deterministic (the randomised
+    # forest, algorithm 1, gave another registration in every process).
+    index = cv2.flann_Index(dst.astype(np.float32), dict(algorithm=4, leaf_max_size=10))
     T = np.eye(4)
     res, count = math.inf, 0
     for it in range(MAX_ITERATIONS):
         moved = src @ T[:3, :3].T + T[:3, 3]
-        idx, d2 = index.knnSearch(moved.astype(np.float32), 1, params=dict(checks=32))
+        idx, d2 = index.knnSearch(moved.astype(np.float32), 1, params=dict())
         j = idx[:, 0]
         # A surface both cameras see, they see from the same side (the normals face the
         # viewer): a wall's inner face is not matched with its outer face.

@@ -3,7 +3,7 @@
 
     pickfirst sim prepare-items [--items DIR] [--quiet]
 
-    pickfirst sim datagen --out DIR [--scenes N] [--seed S] [--workers K] [--split train|test|both]
+    pickfirst sim datagen --out DIR [--scenes N] [--seed S] [--workers K] [--ray ADDRESS] [--split train|test|both]
                           [--objects N] [--suction-trials N] [--grasp-trials N] [--label-radius PX] [--seal-stride PX]
                           [--porous-fraction F] [--depth-noise M] [--overwrite] [--quiet]
 
@@ -56,6 +56,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     dg.add_argument("--scenes", type=non_negative_int, default=10, help="scenes per split (default 10)")
     dg.add_argument("--seed", type=non_negative_int, default=0, help="base seed (default 0)")
     dg.add_argument("--workers", type=positive_int, default=1, help="worker processes (default 1)")
+    dg.add_argument("--ray", metavar="ADDRESS",
+                    help="affordances: each scene a Ray task (pip install 'pickfirst[ray]'): 'local' starts Ray here "
+                         "with --workers CPUs; 'auto' or 'ray://HEAD:10001' joins a cluster (out must be on storage "
+                         "every node mounts)")
     dg.add_argument("--split", choices=("train", "test", "both"), default="both",
                     help="train (known objects), test (novel objects) or both (default)")
     dg.add_argument("--objects", type=non_negative_int, default=10, help="objects per scene (default 10)")
@@ -68,6 +72,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     dg.add_argument("--seal-stride", type=non_negative_int, default=4,
                     help="dense seal-model suction labels every PX pixels, in label-seal/ (default 4; 0 = none)")
     dg.add_argument("--porous-fraction", type=fraction, default=0.1, help="porous objects (default 0.1)")
+    dg.add_argument("--object-set", choices=("blobs", "arc"), default="blobs",
+                    help="affordances: random_urdfs blobs (default) or the ARC items (test: novel items only; "
+                         "train: known items and known-pool blobs)")
+    dg.add_argument("--camera-noise", action="store_true",
+                    help="affordances: the cameras' SR300-like sensor model (depth holes, noise), as the cell's")
     dg.add_argument("--depth-noise", type=non_negative_float, default=0.0,
                     help="std dev of rendered depth, metres (default 0)")
     dg.add_argument("--overwrite", action="store_true", help="replace the split folders if they hold files")
@@ -109,13 +118,19 @@ def cmd_prepare_items(args: argparse.Namespace) -> int:
 
 def cmd_datagen(args: argparse.Namespace) -> int:
     if args.kind == "recognition":
+        if args.ray:
+            print("pickfirst: sim datagen: --ray makes affordance scenes; recognition data sets use one process",
+                  file=sys.stderr)
+            return EXIT_USAGE
         return _recognition_datagen(args)
     datagen = _datagen()
+    from sim.datagen.ray_engine import RayUnavailable
     try:
         config = datagen.DatagenConfig(objects=args.objects, suction_trials=args.suction_trials,
                                        grasp_trials=args.grasp_trials, label_radius_px=args.label_radius,
                                        seal_label_stride=args.seal_stride, porous_fraction=args.porous_fraction,
-                                       depth_noise=args.depth_noise)
+                                       depth_noise=args.depth_noise, object_set=args.object_set,
+                                       camera_noise=args.camera_noise)
     except ValueError as exc:
         print(f"pickfirst: sim datagen: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -135,8 +150,8 @@ def cmd_datagen(args: argparse.Namespace) -> int:
 
     try:
         summaries = datagen.generate(args.out, splits, args.scenes, args.seed, config, workers=args.workers,
-                                     on_scene=on_scene, overwrite=args.overwrite)
-    except FileExistsError as exc:
+                                     on_scene=on_scene, overwrite=args.overwrite, ray_address=args.ray)
+    except (FileExistsError, RayUnavailable) as exc:
         print(f"pickfirst: sim datagen: {exc}", file=sys.stderr)
         return EXIT_USAGE
     wall = time.perf_counter() - t0
@@ -146,7 +161,8 @@ def cmd_datagen(args: argparse.Namespace) -> int:
         gt, gg = sum(s.grasp_trials for s in mine), sum(s.grasp_good for s in mine)
         print(f"datagen {split}: {len(mine)} scenes, {st} suction attempts ({sg} good), {gt} grasp attempts "
               f"({gg} good) -> {Path(args.out) / split}", file=sys.stderr)
-    print(f"datagen: {len(summaries)} scenes in {wall:.1f} s with {args.workers} worker(s)", file=sys.stderr)
+    engine = f"Ray at {args.ray}" if args.ray else f"{args.workers} worker(s)"
+    print(f"datagen: {len(summaries)} scenes in {wall:.1f} s with {engine}", file=sys.stderr)
     return 0
 
 

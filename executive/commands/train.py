@@ -72,6 +72,8 @@ def _register_affordances(sub) -> None:
     af.add_argument("--batch", type=int, default=d.batch, help=f"views per step and process (default {d.batch})")
     af.add_argument("--depth", type=int, choices=(18, 34, 50, 101), default=d.depth, help="ResNet depth (default 18)")
     af.add_argument("--width", type=int, default=d.width, help=f"ResNet base width (default {d.width}; 64 = torchvision's)")
+    af.add_argument("--output-stride", type=int, choices=(32, 16, 8), default=d.output_stride,
+                    help=f"the trunks' output stride (default {d.output_stride}: dilated; 32 = the paper's)")
     af.add_argument("--scale", type=float, default=d.scale, help=f"towers' resolution (default {d.scale}: half)")
     af.add_argument("--labels", choices=LABELS, default=d.labels,
                     help="both: seal-model labels with the attempts over them (default); trials; seal")
@@ -89,6 +91,7 @@ def cmd_affordances(args: argparse.Namespace) -> int:
 
     try:
         config = AffordanceTrainConfig(kind=args.kind, depth=args.depth, width=args.width, scale=args.scale,
+                                       output_stride=args.output_stride,
                                        steps=args.steps, batch=args.batch, lr=args.lr, labels=args.labels,
                                        seed=args.seed, device=args.device)
         AffordanceTrainer(args.data, config, args.out, args.checkpoints, resume=args.resume, quiet=args.quiet,

@@ -18,7 +18,11 @@ convolution layers, bilinear upsampling to the input size, and per head two logi
   from both primitives' labels; a separate network would see half the data).
 
 `scale` = 0.5 runs the towers at half resolution (the maps still come out at the input's
-size): four times less work, for training and inference on a 2-core CPU.
+size): four times less work, for training and inference on a 2-core CPU. `output_stride`
+(32, 16 or 8) is the trunks' (perception.nets.resnet: the last stages dilated instead of
+strided). At 32, as the paper's ResNet-101, a half-resolution 640 x 480 view's map is
+upsampled from 10 x 8 features: blocks of 64 pixels, larger than most objects in the
+bin; the trained models use 8.
 """
 from __future__ import annotations
 
@@ -47,7 +51,7 @@ class AffordanceFCN(nn.Module):
     """
 
     def __init__(self, depth: int = 18, width: int = 16, heads: int = 1, scale: float = 1.0,
-                 depth_mean: float = 0.5, depth_std: float = 0.2) -> None:
+                 depth_mean: float = 0.5, depth_std: float = 0.2, output_stride: int = 32) -> None:
         super().__init__()
         if heads < 1:
             raise ValueError(f"heads must be >= 1, got {heads}")
@@ -55,8 +59,8 @@ class AffordanceFCN(nn.Module):
             raise ValueError(f"scale must be in (0, 1] (1: full resolution, 0.5: half), got {scale}")
         if not depth_std > 0.0:
             raise ValueError(f"depth_std must be positive, got {depth_std}")
-        self.color = ResNet(depth, width)
-        self.depth = ResNet(depth, width)
+        self.color = ResNet(depth, width, output_stride=output_stride)
+        self.depth = ResNet(depth, width, output_stride=output_stride)
         self.heads, self.scale = int(heads), float(scale)
         self.depth_mean, self.depth_std = float(depth_mean), float(depth_std)
         c = 2 * self.color.feature_dim
@@ -88,8 +92,9 @@ class AffordanceFCN(nn.Module):
 class SuctionFCN(AffordanceFCN):
     """Suction affordance per pixel of a camera's RGB-D image (depth in metres from the camera)."""
 
-    def __init__(self, depth: int = 18, width: int = 16, scale: float = 1.0) -> None:
-        super().__init__(depth, width, heads=1, scale=scale, depth_mean=0.5, depth_std=0.2)
+    def __init__(self, depth: int = 18, width: int = 16, scale: float = 1.0, output_stride: int = 32) -> None:
+        super().__init__(depth, width, heads=1, scale=scale, depth_mean=0.5, depth_std=0.2,
+                         output_stride=output_stride)
 
 
 GRASP_DOWN_HEAD, FLUSH_GRASP_HEAD = 0, 1
@@ -117,12 +122,14 @@ class GraspFCN(nn.Module):
     back and cropped.
     """
 
-    def __init__(self, depth: int = 18, width: int = 16, rotations: int = 16, scale: float = 1.0) -> None:
+    def __init__(self, depth: int = 18, width: int = 16, rotations: int = 16, scale: float = 1.0,
+                 output_stride: int = 32) -> None:
         super().__init__()
         if rotations < 1:
             raise ValueError(f"rotations must be >= 1, got {rotations}")
         self.rotations = int(rotations)
-        self.net = AffordanceFCN(depth, width, heads=2, scale=scale, depth_mean=0.03, depth_std=0.05)
+        self.net = AffordanceFCN(depth, width, heads=2, scale=scale, depth_mean=0.03, depth_std=0.05,
+                                 output_stride=output_stride)
 
     def angles(self) -> torch.Tensor:
         """The jaws' closing directions, radians: half a turn in `rotations` steps (the jaws

@@ -17,6 +17,17 @@ from torch import nn
 DEPTHS = {18: ("basic", (2, 2, 2, 2)), 34: ("basic", (3, 4, 6, 3)), 50: ("bottleneck", (3, 4, 6, 3)),
           101: ("bottleneck", (3, 4, 23, 3))}
 TORCHVISION_WIDTH = 64
+OUTPUT_STRIDES = (32, 16, 8)
+
+
+def _dilate(stage: nn.Module, dilation: int) -> None:
+    """Turn a stage's stride-2 into stride 1 and dilate its 3x3 convolutions (in place)."""
+    for m in stage.modules():
+        if isinstance(m, nn.Conv2d):
+            if m.stride == (2, 2):
+                m.stride = (1, 1)
+            if m.kernel_size == (3, 3):
+                m.dilation, m.padding = (dilation, dilation), (dilation, dilation)
 
 
 def _conv3(cin: int, cout: int, stride: int = 1) -> nn.Conv2d:
@@ -75,10 +86,12 @@ class ResNet(nn.Module):
     the matching networks use the pooled features only and have none.
     """
 
-    def __init__(self, depth: int = 18, width: int = 16, num_classes: int = 0):
+    def __init__(self, depth: int = 18, width: int = 16, num_classes: int = 0, output_stride: int = 32):
         super().__init__()
         if depth not in DEPTHS:
             raise ValueError(f"ResNet depth must be one of {sorted(DEPTHS)}, got {depth}")
+        if output_stride not in OUTPUT_STRIDES:
+            raise ValueError(f"output_stride must be one of {OUTPUT_STRIDES}, got {output_stride}")
         if width < 4:
             raise ValueError(f"ResNet width must be >= 4, got {width}")
         kind, counts = DEPTHS[depth]
@@ -99,6 +112,14 @@ class ResNet(nn.Module):
             cin = planes * block.expansion
             layers += [block(cin, planes) for _ in range(n - 1)]
             setattr(self, f"layer{k + 1}", nn.Sequential(*layers))
+        # Output stride 16 or 8 (DeepLab's dilated trunk): the last one or two stages keep
+        # their input's resolution and dilate their 3x3 convolutions instead of striding,
+        # so a dense map is not upsampled from 1/32 of the image. No parameter changes:
+        # torchvision's files load the same.
+        self.output_stride = int(output_stride)
+        dilated = {32: (), 16: ("layer4",), 8: ("layer3", "layer4")}[self.output_stride]
+        for k, name in enumerate(dilated):
+            _dilate(getattr(self, name), 2 * (k + 1) if len(dilated) == 2 else 2)
         self.avgpool = nn.AdaptiveAvgPool2d(1)
         self.feature_dim = cin
         self.fc = nn.Linear(cin, num_classes) if num_classes > 0 else None
@@ -110,8 +131,8 @@ class ResNet(nn.Module):
                 nn.init.zeros_(m.bias)
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
-        """The last feature map (batch, `feature_dim`, H / 32, W / 32): what a fully
-        convolutional network builds on (perception/nets/affordance.py)."""
+        """The last feature map (batch, `feature_dim`, H / s, W / s), s the output stride:
+        what a fully convolutional network builds on (perception/nets/affordance.py)."""
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
         return self.layer4(self.layer3(self.layer2(self.layer1(x))))
 

@@ -16,6 +16,7 @@ from sim.objects import pool_indices
 SPLITS = ("train", "test")
 #: Which object pool each split draws from: the test split holds out novel objects.
 SPLIT_POOL = {"train": "known", "test": "novel"}
+OBJECT_SETS = ("blobs", "arc")
 _SPLIT_CODE = {"train": 1, "test": 2}
 POOL_SIZE = min(len(pool_indices(pool)) for pool in SPLIT_POOL.values())
 
@@ -42,6 +43,8 @@ class DatagenConfig:
     camera_height: int = 480
     resolution: float = 0.002  # heightmap cell, metres
     grasp_width: float = 0.11  # jaw opening of every grasp trial, metres (fully open)
+    object_set: str = "blobs"  # "blobs": random_urdfs pools; "arc": the ARC items (train: known + pool, test: novel)
+    camera_noise: bool = False  # the cameras' SR300-like sensor model (sim.sensors), as the cell's
 
     def __post_init__(self) -> None:
         for name in ("objects", "suction_trials", "grasp_trials", "label_radius_px", "seal_label_stride"):
@@ -53,6 +56,8 @@ class DatagenConfig:
             raise ValueError(f"porous_fraction must be in [0, 1], got {self.porous_fraction}")
         if self.depth_noise < 0:
             raise ValueError(f"depth_noise must be >= 0, got {self.depth_noise}")
+        if self.object_set not in OBJECT_SETS:
+            raise ValueError(f"object_set must be one of {OBJECT_SETS}, got {self.object_set!r}")
 
     def as_dict(self) -> dict:
         d = asdict(self)

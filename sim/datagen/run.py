@@ -50,7 +50,9 @@ def _object_records(scene) -> list[dict]:
     for spec in scene.objects:
         body = scene.world.body_of(spec.name)
         pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=scene.world.client)
-        out.append({"name": spec.name, "urdf_index": int(Path(spec.urdf).stem), "mass": spec.mass,
+        stem = Path(spec.urdf).stem
+        source = {"urdf_index": int(stem)} if stem.isdigit() else {"arc_item": spec.name}  # a blob or an ARC item
+        out.append({"name": spec.name, **source, "mass": spec.mass,
                     "porous": spec.porous, "known": spec.known, "scale": spec.scale, "body": body,
                     "position": list(pos), "orientation": list(orn)})
     return out
@@ -114,12 +116,15 @@ def _prepare_split(root: Path, split: str, overwrite: bool) -> None:
 
 
 def generate(out: str | Path, splits: list[str], scenes: int, seed: int, config: DatagenConfig, workers: int = 1,
-             on_scene: Callable[[SceneSummary], None] | None = None, overwrite: bool = False) -> list[SceneSummary]:
+             on_scene: Callable[[SceneSummary], None] | None = None, overwrite: bool = False,
+             ray_address: str | None = None) -> list[SceneSummary]:
     """Make `scenes` scenes of each split under `out`; -> their summaries in scene order.
 
     `on_scene` is called in this process as each scene is written (in the order they
     finish): progress lines, and work that belongs outside `sim` (the heightmaps).
-    `workers` > 1 makes scenes in that many processes; the files are the same.
+    `workers` > 1 makes scenes in that many processes; `ray_address` makes each scene a
+    Ray task instead (sim.datagen.ray_engine; "local" starts Ray here with `workers`
+    CPUs). The files are the same either way.
     """
     for split in splits:
         if split not in SPLITS:
@@ -137,7 +142,11 @@ def generate(out: str | Path, splits: list[str], scenes: int, seed: int, config:
         if on_scene is not None:
             on_scene(summary)
 
-    if workers == 1 or len(jobs) <= 1:
+    if ray_address is not None:
+        from sim.datagen.ray_engine import run_on_ray
+
+        run_on_ray(jobs, ray_address, generate_scene, finished, num_cpus=workers)
+    elif workers == 1 or len(jobs) <= 1:
         for job in jobs:
             finished(generate_scene(job))
     else:

@@ -77,31 +77,50 @@ def render_segmentation(client: int, spec: CameraSpec) -> np.ndarray:
 _EMPTY_BIN: dict[tuple[int, int], dict[str, tuple[np.ndarray, np.ndarray]]] = {}
 
 
-def empty_bin_views(resolution: tuple[int, int], depth_noise: float, seed: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """{camera: (colour, depth)} of the bin with nothing in it. Without depth noise the
-    empty bin looks the same in every scene: rendered once per process."""
-    if depth_noise == 0 and resolution in _EMPTY_BIN:
+def empty_bin_views(resolution: tuple[int, int], depth_noise: float, seed: int,
+                    camera_noise: bool = False) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """{camera: (colour, depth)} of the bin with nothing in it. Without noise the empty bin
+    looks the same in every scene: rendered once per process."""
+    exact = depth_noise == 0 and not camera_noise
+    if exact and resolution in _EMPTY_BIN:
         return _EMPTY_BIN[resolution]
     empty = SimWorld(layout(), [], seed=seed, source=BIN.name, depth_noise=depth_noise, settle_steps=1,
-                     camera_resolution=resolution)
+                     camera_resolution=resolution, camera_noise=camera_noise)
     try:
         views = {name: empty.render(name) for name in camera_names()}
     finally:
         empty.close()
-    if depth_noise == 0:
+    if exact:
         _EMPTY_BIN[resolution] = views
     return views
+
+
+def scene_objects(job: SceneJob) -> list[ObjectSpec]:
+    """The objects of a scene. Blobs: `objects` from the split's random_urdfs pool. ARC:
+    a test scene holds novel ARC items only; a train scene half known ARC items, half
+    blobs of the known pool (no novel item is ever in a train scene)."""
+    cfg = job.config
+    blobs = dict(porous_fraction=cfg.porous_fraction, scale_range=tuple(cfg.scale_range))
+    if cfg.object_set == "blobs":
+        return pool_object_set(job.seed, cfg.objects, job.pool, **blobs)
+    from sim.arc_items import arc_object_set, read_items
+
+    items = read_items()
+    if job.pool == "novel":
+        return arc_object_set(items, job.seed, cfg.objects, known_share=0.0)
+    n_arc = cfg.objects // 2 + cfg.objects % 2
+    return (arc_object_set(items, job.seed, n_arc, known_share=1.0)
+            + pool_object_set(job.seed, cfg.objects - n_arc, job.pool, **blobs))
 
 
 def build_scene(job: SceneJob) -> Scene:
     """The settled scene of `job`, rendered, with its state saved; close() it when done."""
     cfg = job.config
-    specs = pool_object_set(job.seed, cfg.objects, job.pool, porous_fraction=cfg.porous_fraction,
-                            scale_range=tuple(cfg.scale_range))
+    specs = scene_objects(job)
     resolution = (cfg.camera_width, cfg.camera_height)
-    backgrounds = empty_bin_views(resolution, cfg.depth_noise, job.seed)
+    backgrounds = empty_bin_views(resolution, cfg.depth_noise, job.seed, cfg.camera_noise)
     world = SimWorld(layout(), specs, seed=job.seed, source=BIN.name, depth_noise=cfg.depth_noise,
-                     camera_resolution=resolution)
+                     camera_resolution=resolution, camera_noise=cfg.camera_noise)
     try:
         captures = []
         for name in camera_names():

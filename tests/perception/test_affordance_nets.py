@@ -55,6 +55,35 @@ def test_the_towers_keep_torchvisions_names_and_load_an_imagenet_file(tmp_path):
         assert ResNet(depth, 4).depth == depth  # every trunk the issue names is there
 
 
+def test_a_dilated_trunk_keeps_the_resolution_and_the_parameter_names(tmp_path):
+    x = torch.zeros(1, 3, 240, 320)
+    for stride in (32, 16, 8):
+        assert ResNet(18, 8, output_stride=stride).features(x).shape[2:] == (-(-240 // stride), 320 // stride)
+    for depth in (18, 50):  # basic and bottleneck blocks
+        plain, dilated = ResNet(depth, 8), ResNet(depth, 8, output_stride=8)
+        assert dilated.features(x).shape[2:] == (30, 40)
+        assert {k: v.shape for k, v in plain.state_dict().items()} == \
+            {k: v.shape for k, v in dilated.state_dict().items()}
+    # an ImageNet file (stride 32, torchvision's layout) loads into a dilated tower
+    path = tmp_path / "resnet18.pth"
+    torch.save(ResNet(18, 64, num_classes=1000).state_dict(), path)
+    load_state_dict_file(AffordanceFCN(18, 64, output_stride=8).color, path)
+    with pytest.raises(ValueError, match="output_stride must be one of"):
+        ResNet(18, 8, output_stride=4)
+    # the map of a dilated FCN follows a small object: a 24-pixel square moves its peak
+    torch.manual_seed(0)
+    net = SuctionFCN(18, 8, 1.0, output_stride=8).eval()
+    color, depth = torch.zeros(1, 3, 96, 96), torch.full((1, 1, 96, 96), 0.6)
+    peaks = []
+    for c0 in (10, 60):
+        d = depth.clone()
+        d[..., 36:60, c0:c0 + 24] = 0.5
+        with torch.no_grad():
+            a = net.affordance(color, d)[0, 0]
+        peaks.append(float((a - net.affordance(color, depth)[0, 0]).abs().sum(0).argmax()))
+    assert peaks[0] < 48 <= peaks[1]
+
+
 def test_sixteen_rotations_in_one_batch_equal_one_at_a_time():
     torch.manual_seed(1)
     net = GraspFCN(width=8).eval()

@@ -119,6 +119,52 @@ def test_same_seed_same_files_whatever_the_workers(dataset, tmp_path):
     assert (root / "dataset.json").read_bytes() == (tmp_path / "dataset.json").read_bytes()
 
 
+def test_arc_scenes_keep_novel_items_out_of_training():
+    from sim.arc_items import KNOWN_ITEMS, NOVEL_ITEMS
+    from sim.datagen.scene import scene_objects
+
+    arc = DatagenConfig(objects=5, object_set="arc", camera_noise=True)
+    test = scene_objects(SceneJob("out", "test", 0, scene_seed(3, "test", 0), arc))
+    assert len(test) == 5 and all(o.name in NOVEL_ITEMS and not o.known for o in test)
+    train = scene_objects(SceneJob("out", "train", 0, scene_seed(3, "train", 0), arc))
+    items = [o for o in train if o.name in KNOWN_ITEMS]
+    blobs = [o for o in train if o.name.startswith("blob")]
+    assert len(items) == 3 and len(blobs) == 2 and all(o.known for o in train)
+    assert all(int(Path(o.urdf).stem) % 2 == 0 for o in blobs)  # the known pool: even indices
+    with pytest.raises(ValueError, match="object_set must be one of"):
+        DatagenConfig(object_set="ycb")
+
+
+def test_scenes_as_ray_tasks_on_a_local_instance_make_the_same_files(dataset, tmp_path):
+    pytest.importorskip("ray", reason="the Ray path needs the 'ray' extra (make venv installs it)")
+    root, _ = dataset
+    seen = []
+    summaries = generate(tmp_path, ["test"], 2, 7, TINY, workers=2, ray_address="local", on_scene=seen.append)
+    assert sorted(s.scene for s in seen) == ["000000", "000001"] == [s.scene for s in summaries]
+    a, b = tree_bytes(root / "test"), tree_bytes(tmp_path / "test")
+    assert a.keys() == b.keys() and all(a[k] == b[k] for k in a), [k for k in a if a[k] != b.get(k)]
+    assert (root / "dataset.json").read_bytes() == (tmp_path / "dataset.json").read_bytes()
+
+
+def test_without_ray_the_ray_path_is_one_clear_line(tmp_path, monkeypatch, capsys):
+    import builtins
+
+    from executive.cli import main
+
+    real_import = builtins.__import__
+
+    def no_ray(name, *args, **kwargs):
+        if name == "ray":
+            raise ImportError("No module named 'ray'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_ray)
+    code = main(["sim", "datagen", "--out", str(tmp_path / "d"), "--split", "test", "--scenes", "1",
+                 "--objects", "2", "--ray", "local", "--quiet"])
+    assert code == 2
+    assert "--ray needs Ray: pip install 'pickfirst[ray]'" in capsys.readouterr().err
+
+
 def test_another_seed_other_labels_and_existing_folders_are_kept(dataset, tmp_path):
     root, _ = dataset
     generate(tmp_path, ["test"], 1, 8, TINY, workers=1)
