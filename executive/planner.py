@@ -44,6 +44,7 @@ class Attempt:
     position: tuple[float, float, float]
     success: bool
     reason: str = ""
+    counts: bool = True  # a failure of the primitive for its re-weighting (a refusal before moving is not)
 
 
 @dataclass
@@ -93,8 +94,8 @@ class Planner:
     def recent_failures(self, primitive: str, now: float | None = None) -> int:
         now = self.clock.now() if now is None else now
         window = self.config.failure_window_s
-        return sum(1 for a in self.history
-                   if a.primitive == primitive and not a.success and now - a.time <= window)
+        return sum(1 for a in self.history + self.rejected
+                   if a.primitive == primitive and not a.success and a.counts and now - a.time <= window)
 
     def gamma(self, primitive: str, now: float | None = None) -> float:
         """The weight of a primitive now: suction first, then less of what keeps failing."""
@@ -146,15 +147,22 @@ class Planner:
         self.history.append(attempt)
         return attempt
 
-    def reject(self, proposal: Any, reason: str) -> Attempt:
-        """A proposal refused before moving: suppressed like a failure, but no attempt of its primitive."""
-        attempt = self._attempt(proposal, False, reason)
+    def reject(self, proposal: Any, reason: str, blocked: bool = False) -> Attempt:
+        """A proposal given up before it was tried: suppressed like a failure, but no attempt.
+
+        `blocked`: the primitive set out and its descent was stopped on the way (something
+        in the way, or on the tool itself): that is the primitive failing to reach its
+        spot, and it counts towards the primitive's re-weighting like a failure; a refusal
+        before moving (an unsafe path, no gripper) does not. Without this, jaws that
+        something had caught on were blocked at every approach, each one suppressed only
+        its spot, and grasps kept outranking 200 suction spots until the run stopped."""
+        attempt = self._attempt(proposal, False, reason, counts=blocked)
         self.rejected.append(attempt)
         return attempt
 
-    def _attempt(self, proposal: Any, success: bool, reason: str) -> Attempt:
+    def _attempt(self, proposal: Any, success: bool, reason: str, counts: bool = True) -> Attempt:
         return Attempt(self.clock.now(), proposal.primitive,
-                       tuple(float(v) for v in proposal.position), success, reason)  # type: ignore[arg-type]
+                       tuple(float(v) for v in proposal.position), success, reason, counts)  # type: ignore[arg-type]
 
     # -- what leaked ---------------------------------------------------------------------
     def note_leak(self, colour: np.ndarray) -> None:

@@ -90,8 +90,8 @@ class PickWithPrimitives(TaskBehaviour):
                 reasons.append(refused)
                 continue
             outcome = yield from primitive.execute(cell, proposal, motion, place)
-            if outcome.aborted:  # it never got to try: suppressed like an unsafe approach, no attempt
-                self.task.planner.reject(proposal, outcome.reason)
+            if outcome.aborted:  # blocked on the way down: no attempt, but the primitive failed to get there
+                self.task.planner.reject(proposal, outcome.reason, blocked=True)
                 self.task.emit("rejected", primitive=proposal.primitive, reason=outcome.reason,
                                position=[round(float(v), 4) for v in proposal.position])
                 reasons.append(f"{proposal.primitive} {outcome.reason}")

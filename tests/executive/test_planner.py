@@ -125,6 +125,23 @@ def test_a_failing_primitive_loses_weight_within_the_window():
     assert pl.recent_failures("suction-down") == 0 and pl.gamma("suction-down") == 1.0
 
 
+def test_a_blocked_approach_counts_against_its_primitive_a_refusal_does_not():
+    clock = ManualClock()
+    pl = Planner(PlannerConfig(suction_first_s=0.0), clock)
+    grasps = [Prop((0.1 * i, 0, 0), 0.8, "grasp-down") for i in range(4)]
+    for g in grasps[:2]:
+        pl.reject(g, "unsafe: path leaves every workspace box")  # never moved: no failure of the primitive
+    assert pl.recent_failures("grasp-down") == 0 and pl.gamma("grasp-down") == 1.0
+    for g in grasps[2:]:
+        clock.advance(5.0)
+        pl.reject(g, "approach blocked", blocked=True)  # set out and was stopped on the way down
+    assert pl.recent_failures("grasp-down") == 2 and pl.gamma("grasp-down") == 0.5
+    # both kinds are suppressed at their spots; the blocked ones also let suction win elsewhere
+    assert all(pl.suppressed(g) for g in grasps)
+    d = pl.decide([Prop((0.5, 0, 0), 0.8, "grasp-down"), Prop((0.7, 0, 0), 0.5)])
+    assert d.alternatives[0].primitive == "suction-down"
+
+
 def test_gammas_multiply_and_come_from_the_config():
     clock = ManualClock()
     pl = Planner(PlannerConfig(grasp_gamma_early=0.8, gamma_after_2_failures=0.6), clock)
