@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv items demo test test-slow system-deps bench affordance-table recognition-data recognition-table recognition-model clean
+.PHONY: venv items demo test test-slow system-deps bench affordance-table affordance-models recognition-data recognition-table recognition-model clean
 
 venv: $(STAMP)
 
@@ -49,6 +49,22 @@ AFFORDANCE_DATA ?= runs/affordance-data
 affordance-table: $(STAMP)
 	$(BIN)/pickfirst sim datagen --out $(AFFORDANCE_DATA) --split test --scenes 30 --seed 0 --workers 2 --overwrite
 	$(BIN)/pickfirst eval affordances --data $(AFFORDANCE_DATA) --split test --out runs/affordance-table
+
+# The affordance networks (docs/affordance-nets.md), from nothing: an ARC-item data set with
+# the cameras' sensor model (train: known items and known-pool blobs; test: novel items),
+# the suction and the grasp FCN trained on its train split, then Table 2 with every method
+# and the physical column (each method's picks tried in the rebuilt test scenes), in one
+# run. About 45 minutes on 2 idle CPU cores (16 datagen, ~18 suction, 6 grasp, 4 eval).
+AFFORDANCE_NET_DATA ?= runs/affordance-arc
+AFFORDANCE_MODELS ?= runs/affordance-models
+DATAGEN_ARC = $(BIN)/pickfirst sim datagen --out $(AFFORDANCE_NET_DATA) --seed 2525 --workers 2 --object-set arc --camera-noise --overwrite --quiet
+affordance-models: $(STAMP) items
+	$(DATAGEN_ARC) --split train --scenes 48
+	$(DATAGEN_ARC) --split test --scenes 16
+	$(BIN)/pickfirst train affordances --kind suction --data $(AFFORDANCE_NET_DATA) --out $(AFFORDANCE_MODELS)/suction-fcn.pt --steps 4000 --seed 0
+	$(BIN)/pickfirst train affordances --kind grasp --data $(AFFORDANCE_NET_DATA) --out $(AFFORDANCE_MODELS)/grasp-fcn.pt --steps 2000 --seed 0
+	$(BIN)/pickfirst eval affordances --data $(AFFORDANCE_NET_DATA) --split test --suction-labels seal --physical \
+	  --suction-model $(AFFORDANCE_MODELS)/suction-fcn.pt --grasp-model $(AFFORDANCE_MODELS)/grasp-fcn.pt --out $(AFFORDANCE_MODELS)/eval
 
 # The recognition table (docs/recognition-data.md, docs/recognition-nets.md), from nothing: the
 # data set (test: held ARC items; train: known ARC items and the generated pool), every row

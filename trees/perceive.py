@@ -97,7 +97,10 @@ class CaptureSource(TaskBehaviour):
 class ProposeSuction(TaskBehaviour):
     """Heightmap of the source, and suction proposals from every view, best first.
 
-    FAILURE with `source_empty` set when the heightmap shows (almost) nothing in the bin.
+    The suction map of each view is the baseline's (normal variance) or, with a trained
+    suction FCN in the task (`[perception] suction = "fcn"`), the network's over the same
+    valid pixels, every view in one forward pass. FAILURE with `source_empty` set when
+    the heightmap shows (almost) nothing in the bin.
     """
 
     READS = ("frames",)
@@ -155,7 +158,9 @@ class ProposeSuction(TaskBehaviour):
 
 
 class ProposeGrasps(TaskBehaviour):
-    """Parallel-jaw grasps (grasp down and flush) on the heightmap, added to the proposals.
+    """Parallel-jaw grasps (grasp down and flush) on the heightmap, added to the proposals;
+    with a trained grasp FCN in the task (`[perception] grasp = "fcn"`) it scores the
+    grasps the geometry can make.
 
     Only in a cell that has jaws and an arm that can use them; always SUCCESS (a scene
     without a grasp still has its suction proposals).

@@ -3,6 +3,7 @@ is deterministic per seed on CPU, resumes, and refuses what it cannot do."""
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -47,6 +48,33 @@ def test_the_target_takes_the_seal_labels_and_the_attempts_over_them():
     assert target(trials, seal).tolist() == [[1, 1, IGNORE, 0]]
     assert target(trials, None).tolist() == [[IGNORE, 1, IGNORE, 0]]
     assert target(None, seal).tolist() == [[1, 0, IGNORE, 1]]
+
+
+def test_the_loss_ignores_pixels_labelled_neither_a_hand_computed_case():
+    # three pixels: good (logits 0, ln 3: p(good) = 3/4), bad (ln 3, 0: p(bad) = 3/4), and a
+    # pixel labelled neither whose logits are as wrong as can be: it must not count
+    logits = torch.tensor([[[0.0, math.log(3.0), 50.0]], [[math.log(3.0), 0.0, -50.0]]]).unsqueeze(0)  # (1, 2, 1, 3)
+    t = torch.tensor([[[1, 0, IGNORE]]])
+    w = class_weights(torch.tensor([1, 0, 0, 0]))  # 1 good, 3 bad: good weighs 3 times bad, mean 1
+    assert w.tolist() == pytest.approx([0.5, 1.5])
+    # with p(good) = 0.9 at the good pixel and p(bad) = 3/4 at the bad one
+    logits[0, 1, 0, 0] = math.log(9.0)
+    loss = F.cross_entropy(logits, t, weight=w, ignore_index=IGNORE)
+    expected = (1.5 * -math.log(0.9) + 0.5 * -math.log(0.75)) / (1.5 + 0.5)
+    assert float(loss) == pytest.approx(expected, rel=1e-6)
+
+
+def test_a_tiny_training_then_eval_beats_chance(data, tmp_path):
+    from perception.evaluation import evaluate_split
+
+    model = tmp_path / "tiny.pt"
+    AffordanceTrainer(data, AffordanceTrainConfig(width=8, scale=0.5, steps=60, batch=2, labels="seal"), model,
+                      quiet=True).run()
+    ev = evaluate_split(data, "train", suction_model=model, suction_labels="seal")
+    fcn = ev.networks["suction FCN (tiny.pt), dense map"]
+    chance = ev.suction_pixels["good"] / (ev.suction_pixels["good"] + ev.suction_pixels["bad"])
+    assert chance < 0.1  # most labelled pixels are bad (the bin, edges)
+    assert fcn["top 1%"].precision > 3 * chance
 
 
 def test_training_lowers_the_loss_and_writes_a_model_that_loads(data, tmp_path):
