@@ -31,13 +31,15 @@ refused with its reason (`Registration.failure`); the fusion then falls back to 
 camera levelled on its own floor (heights right, x-y as calibrated) and says so once in
 the log. (The authors' rule, the poses as given, is no better in x-y and is off in
 height by each camera's floor error: 4.5 cm and 3.7 cm on the ARC sample.)
-Results are memoised on exactly the data they read, like the floor fits.
+Results are memoised on exactly the data they read (the sampled depth, a checksum of
+the rest).
 """
 from __future__ import annotations
 
 import logging
 import math
 import threading
+import zlib
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Sequence
@@ -120,9 +122,13 @@ _warned: set = set()
 
 
 def _key(bgs: Sequence[CameraView], bounds: Bounds) -> tuple:
+    """Everything the registration reads: each background's depth on the sampling grid
+    (exact) and a checksum of the whole image (the normals look at neighbours off the
+    grid), its K and pose; and the bounds."""
     parts = []
     for bg in bgs:
-        parts += [np.ascontiguousarray(bg.depth[::STRIDE, ::STRIDE]).tobytes(), bg.depth.shape,
+        depth = np.ascontiguousarray(bg.depth)
+        parts += [depth[::STRIDE, ::STRIDE].tobytes(), depth.shape, zlib.adler32(depth.data),
                   np.asarray(bg.K, np.float64).tobytes(), np.asarray(bg.cam_to_world, np.float64).tobytes()]
     return (tuple(parts), bounds.x, bounds.y, bounds.z)
 
@@ -139,8 +145,10 @@ def _cached_registration(bgs: Sequence[CameraView], bounds: Bounds) -> Registrat
         _cache[key] = reg
         while len(_cache) > _CACHE_SIZE:
             _cache.popitem(last=False)
-        if reg.failure is not None and key not in _warned:
-            _warned.add(key)
+        if reg.failure is not None and hash(key) not in _warned:
+            if len(_warned) > 1000:  # a cell whose backgrounds change for ever: warn again rather than grow
+                _warned.clear()
+            _warned.add(hash(key))
             log.warning("bin cameras not registered (%s): each camera levelled on its own floor, x-y as calibrated",
                         reg.failure)
     return reg

@@ -15,6 +15,7 @@ import pytest
 from perception.floor import _with_pose
 from perception.heightmap import fuse_heightmap
 from perception.registration import register_bin_cameras, registered_views
+from perception.types import CameraView
 from perception_scenes import Box, bounds_around, look_at, render
 
 INNER_X, INNER_Y, WALL, WALL_H = 0.20, 0.15, 0.01, 0.15
@@ -96,6 +97,10 @@ def test_registration_is_memoised_on_the_backgrounds():
     moved = [bgs[0], _with_pose(bgs[1], pose_error(shift=(0.0, 0.01, 0.0)))]
     again = register_bin_cameras(moved, BOUNDS)
     assert again is not first and again.ok
+    # A change off the sampling grid (the normals read it) is not a cache hit either.
+    edited = [bgs[0], CameraView(bgs[1].color, bgs[1].depth.copy(), bgs[1].K, bgs[1].cam_to_world)]
+    edited[1].depth[1, 1] += 0.001
+    assert register_bin_cameras(edited, BOUNDS) is not first
     # The second camera moved by 1 cm in y: its correction takes it back.
     np.testing.assert_allclose(relative(again, moved)[:3, 3], relative(first, bgs)[:3, 3], atol=0.002)
 
