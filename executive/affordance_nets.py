@@ -8,14 +8,13 @@ from __future__ import annotations
 from typing import Any
 
 
-def build_affordance_nets(settings: Any) -> tuple[Any, Any]:
-    """(SuctionNet or None, GraspNet or None) for the deployment's PerceptionConfig."""
-    suction = grasp = None
-    if settings.suction == "fcn" or settings.grasp == "fcn":
-        from perception.affordance_model import GraspNet, SuctionNet
+def build_affordance_net(settings: Any, kind: str) -> Any:
+    """The SuctionNet (`kind` "suction") or GraspNet ("grasp") the deployment's
+    PerceptionConfig asks for, or None for its baseline. ValueError for a model file that
+    is unreadable or of the other kind, or a device that is not here."""
+    if getattr(settings, kind) != "fcn":
+        return None
+    from perception.affordance_model import GraspNet, SuctionNet
 
-        if settings.suction == "fcn":
-            suction = SuctionNet.load(settings.suction_model, settings.device)
-        if settings.grasp == "fcn":
-            grasp = GraspNet.load(settings.grasp_model, settings.device)
-    return suction, grasp
+    net = SuctionNet if kind == "suction" else GraspNet
+    return net.load(getattr(settings, f"{kind}_model"), settings.device)

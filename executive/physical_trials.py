@@ -38,6 +38,7 @@ from sim.datagen.config import DatagenConfig, SceneJob
 from sim.datagen.grasp_trials import CLEARANCE, REACH, try_grasp
 from sim.datagen.scene import build_scene
 from sim.datagen.suction_trials import try_suction
+from sim.datagen.writer import DATASET_FILE
 
 SUCTION_BASELINE = "suction baseline (normal variance)"
 SUCTION_RESCORED = "suction baseline + seal check (the tree's proposals)"
@@ -148,13 +149,13 @@ def _row(kind: str, net) -> str:
 
 
 def _config(root: Path, split: str) -> DatagenConfig:
-    data = json.loads((root / "dataset.json").read_text(encoding="utf-8"))
+    path = root / DATASET_FILE
+    data = json.loads(path.read_text(encoding="utf-8"))
     try:
-        raw = dict(data["splits"][split]["config"])
+        raw = data["splits"][split]["config"]
     except KeyError:
-        raise ValueError(f"{root / 'dataset.json'}: no config for split {split!r}") from None
-    raw["scale_range"] = tuple(raw["scale_range"])
-    return DatagenConfig(**raw)
+        raise ValueError(f"{path}: no config for split {split!r}") from None
+    return DatagenConfig.from_dict(raw)
 
 
 def _check_rebuilt(scene, samples, scene_id: str) -> None:
@@ -171,7 +172,7 @@ def _suction_picks(view, background, views, index, bounds, k, net) -> dict[str, 
     fg = foreground_mask(view, background) & (view.depth > 0)
     spacing = {"max_proposals": 100, "min_distance_px": SUCTION_SPACING_PX, "bounds": bounds,
                "peaks_only": False, "view_index": index}
-    smap = suction_affordance(view, background)
+    smap = suction_affordance(view, foreground=fg)  # the background's mask, not computed twice
     ranked = suction_proposals(smap, **spacing)
     others = [v for j, v in enumerate(views) if j != index]
     rescored = seal_quality(view, ranked, fg, context_views=others, keep_rejected=True)

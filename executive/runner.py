@@ -38,7 +38,7 @@ from executive.clock import Clock, SourceClock, WallClock
 from executive.config import ConfigError, Deployment
 from executive.control import RunControl
 from executive.planner import Planner
-from executive.affordance_nets import build_affordance_nets
+from executive.affordance_nets import build_affordance_net
 from executive.recognizers import build_recognizer
 from executive.state import UNKNOWN, StateTracker, matches_truth
 from executive.task_kinds import PickTask, StowTask
@@ -295,12 +295,13 @@ def _recognizer(deployment: Deployment, items) -> Any:
 
 
 def _affordance_nets(deployment: Deployment) -> tuple[Any, Any]:
-    try:
-        return build_affordance_nets(deployment.perception)
-    except ValueError as exc:  # a model file of the wrong kind, unreadable, or a device not here
-        p = deployment.perception
-        key = "perception.grasp_model" if p.grasp == "fcn" and p.grasp_model in str(exc) else "perception.suction_model"
-        raise ConfigError(deployment.path, key, str(exc)) from exc
+    nets = []
+    for kind in ("suction", "grasp"):
+        try:
+            nets.append(build_affordance_net(deployment.perception, kind))
+        except ValueError as exc:  # a model file of the wrong kind, unreadable, or a device not here
+            raise ConfigError(deployment.path, f"perception.{kind}_model", str(exc)) from exc
+    return nets[0], nets[1]
 
 
 def _task_clock(deployment: Deployment, cell: Cell) -> Clock:

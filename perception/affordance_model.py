@@ -31,7 +31,7 @@ from perception.affordance_training import load_affordance_model, read_affordanc
 from perception.grasp import GraspMap
 from perception.train_loop import resolve_device
 from perception.nets.affordance import FLUSH_GRASP_HEAD, GRASP_DOWN_HEAD, GraspFCN, SuctionFCN
-from perception.suction import SuctionMap, suction_affordance
+from perception.suction import SuctionMap, suction_geometry
 from perception.types import CameraView, Heightmap
 
 
@@ -70,7 +70,7 @@ class SuctionNet:
         nets = self.affordances(views)
         out = []
         for view, fg, aff in zip(views, foregrounds, nets):
-            geometry = suction_affordance(view, foreground=fg, sigma=0)
+            geometry = suction_geometry(view, foreground=fg)  # no baseline scores computed for nothing
             out.append(dataclasses.replace(geometry, affordance=np.where(geometry.valid, aff, 0.0).astype(np.float32)))
         return out
 

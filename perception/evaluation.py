@@ -25,7 +25,7 @@ import numpy as np
 
 from perception.dataset import check_split, read_grasp_labels, read_heightmap, read_scene, read_view_sample
 from perception.errors import PerceptionInputError
-from perception.grasp import grasp_affordance, grasp_proposals
+from perception.grasp import GraspMap, grasp_affordance, grasp_proposals
 from perception.metrics import (LABEL_BAD, LABEL_GOOD, SELECTIONS, Counts, GraspLabel, grasp_proposal_counts, pool,
                                 suction_map_counts, suction_proposal_counts)
 from perception.suction import suction_affordance, suction_proposals
@@ -87,9 +87,11 @@ def suction_counts(view, background, label: np.ndarray, bounds: Bounds | None = 
     return {DENSE: suction_map_counts(smap.affordance, label), RANKED: suction_proposal_counts(ranked, label)}
 
 
-def grasp_counts(heightmap: Heightmap, labels: list[GraspLabel]) -> dict[str, dict[str, Counts]]:
-    """{DENSE: counts, RANKED: counts} of the grasp baseline on one labelled heightmap."""
-    gmap = grasp_affordance(heightmap)
+def grasp_counts(heightmap: Heightmap, labels: list[GraspLabel], gmap: GraspMap | None = None
+                 ) -> dict[str, dict[str, Counts]]:
+    """{DENSE: counts, RANKED: counts} of the grasp baseline on one labelled heightmap
+    (`gmap`: its `grasp_affordance`, when the caller has it already)."""
+    gmap = grasp_affordance(heightmap) if gmap is None else gmap
     return {DENSE: grasp_proposal_counts(grasp_proposals(gmap, **ALL_GRASPS), labels),
             RANKED: grasp_proposal_counts(grasp_proposals(gmap, **GRASP_PROPOSALS), labels)}
 
@@ -110,7 +112,7 @@ def evaluate_split(root: str | Path, split: str = "test", progress: Callable[[st
     t0 = time.perf_counter()
     folder, scenes = check_split(root, split)
     ev = AffordanceEvaluation(split)
-    fcn = _suction_fcn(suction_model, device) if suction_model is not None else None
+    fcn = _suction_net(suction_model, device) if suction_model is not None else None
     row = f"suction FCN ({Path(suction_model).name}), dense map" if suction_model is not None else ""
     gnet = _grasp_net(grasp_model, device) if grasp_model is not None else None
     grow = f"grasp FCN ({Path(grasp_model).name}), feasible grasps ranked" if grasp_model is not None else ""
@@ -122,7 +124,7 @@ def evaluate_split(root: str | Path, split: str = "test", progress: Callable[[st
                 s.label = _seal_label(folder, name, s.label.shape)
             _add(ev.suction, suction_counts(s.view, s.background, s.label, info.bounds))
             if fcn is not None:
-                mine = suction_map_counts(_fcn_map(fcn, s.view, device), s.label)
+                mine = suction_map_counts(fcn.affordances([s.view])[0], s.label)
                 ev.networks[row] = pool([ev.networks[row], mine]) if row in ev.networks else mine
             ev.suction_pixels["good"] += int(np.count_nonzero(s.label == LABEL_GOOD))
             ev.suction_pixels["bad"] += int(np.count_nonzero(s.label == LABEL_BAD))
@@ -130,10 +132,10 @@ def evaluate_split(root: str | Path, split: str = "test", progress: Callable[[st
         ev.suction_trials += info.suction_trials
         labels = read_grasp_labels(folder, scene)
         heightmap = read_heightmap(folder, info)
-        _add(ev.grasp, grasp_counts(heightmap, labels))
+        gmap = grasp_affordance(heightmap)  # the baseline's, and the feasible grasps the FCN re-scores
+        _add(ev.grasp, grasp_counts(heightmap, labels, gmap))
         if gnet is not None:
-            mine = grasp_proposal_counts(grasp_proposals(gnet.rescore(grasp_affordance(heightmap)), **ALL_GRASPS),
-                                         labels)
+            mine = grasp_proposal_counts(grasp_proposals(gnet.rescore(gmap), **ALL_GRASPS), labels)
             ev.grasp_networks[grow] = pool([ev.grasp_networks[grow], mine]) if grow in ev.grasp_networks else mine
         ev.grasp_labels["good"] += sum(lab.good for lab in labels)
         ev.grasp_labels["bad"] += sum(not lab.good for lab in labels)
@@ -156,27 +158,16 @@ def _seal_label(folder: Path, sample: str, shape: tuple[int, ...]) -> np.ndarray
     return label
 
 
-def _suction_fcn(path: str | Path, device: str):
-    import torch  # only when a network is scored: the baselines need no torch
+def _suction_net(path: str | Path, device: str):
+    from perception.affordance_model import SuctionNet  # torch only when a network is scored
 
-    from perception.affordance_training import load_suction_model
-
-    return load_suction_model(path).to(torch.device(device))
+    return SuctionNet.load(path, device)
 
 
 def _grasp_net(path: str | Path, device: str):
     from perception.affordance_model import GraspNet  # torch only when a network is scored
 
     return GraspNet.load(path, device)
-
-
-def _fcn_map(net, view, device: str) -> np.ndarray:
-    import torch
-
-    color = torch.from_numpy(np.ascontiguousarray(view.color)).permute(2, 0, 1)[None].float().div(255.0)
-    depth = torch.from_numpy(np.ascontiguousarray(view.depth)).float()[None, None]
-    with torch.no_grad():
-        return net.affordance(color.to(device), depth.to(device))[0, 0].cpu().numpy()
 
 
 def counts_markdown(ev: AffordanceEvaluation) -> str:

@@ -17,7 +17,7 @@ Exact rules (see docs/perception.md):
 * pose correction (default, with backgrounds), because real calibrations disagree by
   centimetres: two or more cameras are registered to each other on their empty-bin
   captures, floor and walls, and levelled together (`perception.registration`; where
-  that cannot be trusted, the poses as given, the authors' rule); one camera (or
+  that cannot be trusted, each camera levelled on its own floor); one camera (or
   `register=False`) is levelled on its own floor (`perception.floor`).
 * a view's point counts towards height when: depth > 0, (x, y) inside the bounds,
   foreground, and height > 0 (with backgrounds) or height > `floor_margin` (without
@@ -373,7 +373,6 @@ class _Params:
 
     shape: tuple[int, int]
     pix_bits: int
-    level_floor: bool
     floor_margin: float
     t_color: int
     depth_threshold: float
@@ -619,8 +618,8 @@ def fuse_heightmap(
     that cameras whose calibrations disagree still agree on object heights and
     positions: with two or more views and `register` (default), the cameras are
     registered to each other on the bin's floor and walls and levelled together
-    (`perception.registration.register_bin_cameras`; where that cannot be trusted, the
-    poses as given, with a warning); otherwise each camera's floor is put at z_min
+    (`perception.registration.register_bin_cameras`; where that cannot be trusted, each
+    camera levelled on its own floor, with a warning); otherwise each camera's floor is put at z_min
     (`perception.floor.floor_correction`). Both are computed once per set of
     backgrounds and cached. `level_floor=False` gives the original height = z - z_min
     with the poses as given (the authors' `getHeightmap.m`). Missing depth is filled at
@@ -644,7 +643,7 @@ def fuse_heightmap(
         raise PerceptionInputError(f"views: {int(offsets[-1])} pixels in all is more than the fusion supports (2^30)")
     if threads is not None and (isinstance(threads, bool) or int(threads) != threads or threads < 1):
         raise PerceptionInputError(f"threads: expected None or a positive integer, got {threads}")
-    params = _Params(shape, pix_bits, bool(level_floor), float(floor_margin), t_color, float(depth_threshold),
+    params = _Params(shape, pix_bits, float(floor_margin), t_color, float(depth_threshold),
                      int(min_blob_cells), bool(fill_requires_color))
 
     def new_grid() -> _Grid:

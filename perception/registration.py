@@ -56,9 +56,6 @@ log = logging.getLogger(__name__)
 
 #: Sampling stride (pixels) of the background clouds.
 STRIDE = 4
-#: Of the floor's points (the normal within 45 degrees of vertical), keep one in this many:
-#: the floor fixes only height and tilt, the walls need every point.
-FLOOR_KEEP = 1
 #: Metres beyond the x-y bounds that still count as bin (the walls).
 MARGIN = 0.08
 #: Correspondence distance (m): pairs further apart are not the same surface.
@@ -182,7 +179,7 @@ def _register(bgs: Sequence[CameraView], bounds: Bounds) -> Registration:
         inliers.append(count)
     mean_inv = np.linalg.inv(_mean_planar_motion(aligned, centre))
     moved = [mean_inv @ T @ c for T, c in zip(aligned, levels)]
-    floor = _union_floor([_with_pose(bg, m) for bg, m in zip(bgs, moved)], bounds)
+    floor = _mean_floor_plane([_with_pose(bg, m) for bg, m in zip(bgs, moved)], bounds)
     if floor is None:
         return _failed(fail, "no floor found in the registered clouds")
     level = _correction_from_plane(floor, bounds)
@@ -206,10 +203,7 @@ def _cloud(bg: CameraView, bounds: Bounds) -> tuple[np.ndarray, np.ndarray]:
     inside = ((pts[:, 0] > bounds.x[0] - MARGIN) & (pts[:, 0] < bounds.x[1] + MARGIN)
               & (pts[:, 1] > bounds.y[0] - MARGIN) & (pts[:, 1] < bounds.y[1] + MARGIN)
               & (pts[:, 2] > bounds.z[0] - 0.03) & (pts[:, 2] < bounds.z[1]))
-    pts, nrm = pts[inside], nrm[inside]
-    floor = np.abs(nrm[:, 2]) > math.sqrt(0.5)
-    keep = ~floor | (np.cumsum(floor) % FLOOR_KEEP == 0)
-    return pts[keep], nrm[keep]
+    return pts[inside], nrm[inside]
 
 
 def _icp(src: np.ndarray, src_normals: np.ndarray, dst: np.ndarray, dst_normals: np.ndarray,
@@ -325,10 +319,10 @@ def _mean_planar_motion(motions: Sequence[np.ndarray], centre: np.ndarray) -> np
     return _about(P, centre)
 
 
-def _union_floor(bgs: Sequence[CameraView], bounds: Bounds) -> np.ndarray | None:
-    """One floor plane fitted on every camera's floor points together."""
+def _mean_floor_plane(bgs: Sequence[CameraView], bounds: Bounds) -> np.ndarray | None:
+    """The mean of the registered cameras' floor planes (each camera the same weight), or
+    None when one of them finds no floor."""
     planes = [_fit_floor_plane(bg, bounds, 0.6, 8) for bg in bgs]
     if any(p is None for p in planes):
         return None
-    # Each camera's plane has the same weight: the union is their mean plane.
     return np.mean(np.stack(planes), axis=0)

@@ -28,7 +28,7 @@ that no camera view can give them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -80,8 +80,26 @@ def suction_affordance(
     0 = none). World points and normals use `view.cam_to_world` as given: correct a
     miscalibrated camera first with `perception.floor.corrected_view`.
     """
-    view = validate_view(view, "view")
     _check_window(window, sigma)
+    geometry, normals_cam = _geometry(view, background, foreground)
+    # Local spread of the normal map (0 outside the valid foreground, as the original).
+    aff = _variance_affordance(normals_cam, geometry.valid, int(window), float(sigma))
+    return replace(geometry, affordance=aff)
+
+
+def suction_geometry(view: CameraView, background: CameraView | None = None,
+                     foreground: np.ndarray | None = None) -> SuctionMap:
+    """What a suction map holds besides its scores: world points, normals and the valid
+    pixels (foreground, as `suction_affordance` takes it, with depth and a normal); the
+    affordance is all zero. For a method that scores the pixels itself (a trained FCN,
+    `perception.affordance_model`) without computing the baseline's."""
+    return _geometry(view, background, foreground)[0]
+
+
+def _geometry(view: CameraView, background: CameraView | None, foreground: np.ndarray | None
+              ) -> tuple[SuctionMap, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The map with a zero affordance, and the camera-frame normal planes (nx, ny, nz)."""
+    view = validate_view(view, "view")
     shape = view.depth.shape
     if foreground is not None:
         fg = validate_mask(foreground, shape, "foreground")
@@ -96,8 +114,6 @@ def suction_affordance(
     x, y = d * xn, d * yn  # 0 where depth is 0: the planar routines take zeros + a mask
     nx, ny, nz, has_normal = normals_from_planes(x, y, d, has_depth)
     valid = fg & has_normal
-    # Local spread of the normal map (0 outside the valid foreground, as the original).
-    aff = _variance_affordance((nx, ny, nz), valid, int(window), float(sigma))
 
     R = view.cam_to_world[:3, :3]
     t = view.cam_to_world[:3, 3]
@@ -105,7 +121,8 @@ def suction_affordance(
     points_world[~has_depth] = np.nan
     normals_world = _rotate_planes(R, (nx, ny, nz))
     normals_world[~has_normal] = np.nan
-    return SuctionMap(affordance=aff, normals_world=normals_world, points_world=points_world, valid=valid)
+    return (SuctionMap(affordance=np.zeros(shape, np.float32), normals_world=normals_world,
+                       points_world=points_world, valid=valid), (nx, ny, nz))
 
 
 def _variance_affordance(normals: tuple[np.ndarray, np.ndarray, np.ndarray], valid: np.ndarray, window: int,

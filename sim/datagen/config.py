@@ -64,6 +64,14 @@ class DatagenConfig:
         d["scale_range"] = list(self.scale_range)
         return d
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "DatagenConfig":
+        """The settings `as_dict` wrote (dataset.json); keys it lacks take their defaults."""
+        d = dict(d)
+        if "scale_range" in d:
+            d["scale_range"] = tuple(d["scale_range"])
+        return cls(**d)
+
 
 @dataclass(frozen=True)
 class SceneJob:
