@@ -9,13 +9,14 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 UNKNOWN = "unknown"
 
 
 @dataclass(frozen=True)
 class Change:
-    op: str  # "add", "remove", "move", "touch"
+    op: str  # "add", "remove", "move", "rename", "touch"
     item: str
     source: str | None
     target: str | None
@@ -36,6 +37,8 @@ class Discrepancy:
 
 @dataclass
 class StateTracker:
+    UNKNOWN: ClassVar[str] = UNKNOWN  # the entry for one unidentified object (for the tree, which sees no executive)
+
     contents: dict[str, list[str]]
     masses: dict[str, float] = field(default_factory=dict)  # catalog weights, kg
     tolerance_kg: float = 0.01
@@ -59,6 +62,13 @@ class StateTracker:
             if item in items:
                 return loc
         return None
+
+    def may_hold(self, location: str, item: str) -> bool:
+        """Whether `item` can be in `location` as tracked: listed there by name, or the
+        location lists an unidentified object it may be (a stow's source lists only how
+        many objects it holds)."""
+        items = self._location(location)
+        return item in items or UNKNOWN in items
 
     def add(self, location: str, item: str, time: float = 0.0) -> Change:
         self._location(location).append(item)
@@ -85,6 +95,14 @@ class StateTracker:
         self._location(target).append(item)
         return self._logged(Change("move", item, source, target, time))
 
+    def rename(self, location: str, old: str, new: str, time: float = 0.0) -> Change:
+        """An object tracked as `old` in `location` is `new` (identified later, by a scale)."""
+        items = self._location(location)
+        if old not in items:
+            raise KeyError(f"{old!r} is not in {location!r} (it holds {items})")
+        items[items.index(old)] = new
+        return self._logged(Change("rename", new, location, location, time))
+
     def touch(self, location: str, time: float = 0.0) -> Change:
         """Something in `location` may have moved (a failed grasp pushed it)."""
         self._location(location)
@@ -98,7 +116,7 @@ class StateTracker:
     def check(self, change: Change, measured: dict[str, float]) -> list[Discrepancy]:
         """Compare the scale deltas (kg, per location) measured over `change` with its expectation."""
         mass = self.masses.get(change.item)
-        if mass is None or change.op == "touch":
+        if mass is None or change.op in ("touch", "rename"):
             return []
         expected = {}
         if change.source is not None:

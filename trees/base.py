@@ -208,13 +208,18 @@ class TaskBehaviour(py_trees.behaviour.Behaviour):
     def weigh(self, scale) -> Generator:
         """Grams on `scale` once it settles (within `MotionSettings.scale_timeout_s`); when it
         never settles, the last reading, and the trace says so (a `scale_unsettled` event).
-        A scale that fails is reconnected and the task goes on without its reading: None,
-        as for a location without a scale (`degrade`). A routine: `grams = yield from self.weigh(scale)`."""
-        try:
-            r = yield scale.start_stable_reading(self.task.motion.scale_timeout_s)
-        except HalError as exc:
-            self.degrade(exc, scale)
-            return None
+        A scale that fails is reconnected and read once more: a weight lost to one timeout
+        would leave an object unweighed, and weight is half of recognition. Failing again,
+        the task goes on without its reading: None, as for a location without a scale
+        (`degrade`). A routine: `grams = yield from self.weigh(scale)`."""
+        for tries_left in (1, 0):
+            try:
+                r = yield scale.start_stable_reading(self.task.motion.scale_timeout_s)
+                break
+            except HalError as exc:
+                self.degrade(exc, scale)
+                if not tries_left or not scale.health().ok:
+                    return None
         if not r.stable:
             self.task.emit("scale_unsettled", node=self.name, scale=scale.name, grams=round(float(r.grams), 1),
                            waited_s=self.task.motion.scale_timeout_s)

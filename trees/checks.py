@@ -26,10 +26,12 @@ def report_drop(behaviour: TaskBehaviour, name: str | None = None, where: str | 
     it there, and by then what fell has come to rest where a scale can weigh it.
 
     Back in the source (its scale is back at its reading before the pick): the source is
-    touched. Not back: it is in no location of the cell, and the item (`name`, or, when
-    not given and `name_by_weight`, the one candidate whose weight matches what the
-    source lost) moves to the location whose scale gained its weight, or, when no scale
-    did, leaves the source in the tracker (it fell outside every bin).
+    touched. Not back: the item (`name`, or, when not given and `name_by_weight`, the one
+    candidate whose weight matches what the source lost) moves to the location whose scale
+    gained its weight, or, when no scale did, leaves the source in the tracker (it fell
+    outside every bin). Where the source lists the object as unidentified (a stow's tote
+    lists only how many it holds) one of those entries moves or leaves; an object named by
+    neither leaves an unidentified entry, so the source lists what it really holds.
     """
     task = behaviour.task
     with task.critical():
@@ -55,12 +57,15 @@ def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, 
     landed = None
     if state is not None:
         state.touch(source, task.clock.now())
-        if back is False and name is not None and state.where(name) == source:
-            landed = yield from _landed_in(behaviour, name)
+        # what left the source in the tracker: the item, or an unidentified object it listed
+        entry = name if name is not None else state.UNKNOWN
+        if back is False and state.may_hold(source, entry):
+            mass = state.masses.get(name) if name is not None else lost_kg
+            landed = (yield from landed_in(behaviour, mass)) if mass is not None else None
             if landed is not None:  # another bin's scale gained its weight: it fell in there
-                state.move(name, source, landed, task.clock.now())
+                state.move(entry, source, landed, task.clock.now())
             else:  # it left for no location
-                state.remove(source, name, task.clock.now())
+                state.remove(source, entry, task.clock.now())
     extra = {"where": where} if where else {}
     if landed is not None:
         extra["landed_in"] = landed
@@ -74,12 +79,9 @@ def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, 
     return f"object dropped in transfer: {told}" + (f" ({name}, by weight)" if name and by_weight else "")
 
 
-def _landed_in(behaviour: TaskBehaviour, name: str):
-    """The other location whose scale reads `name`'s weight more than the tracker expects there (a routine)."""
+def landed_in(behaviour: TaskBehaviour, mass: float):
+    """The other location whose scale reads `mass` kg more than the tracker expects there (a routine)."""
     task = behaviour.task
-    mass = task.state.masses.get(name)
-    if mass is None:
-        return None
     for loc in task.cell.locations:
         scale = task.cell.scale_of(loc)
         expected = task.state.expected_kg(loc) if loc != behaviour.source() else None

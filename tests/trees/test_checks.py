@@ -5,7 +5,9 @@ import pytest
 from py_trees.common import Status
 
 from executive.state import StateTracker
+from hal.errors import DeviceTimeout
 from perception.types import RecognitionResult
+from trees.base import TaskBehaviour
 from trees.checks import SinglePick, StillHolding
 from ticking import run_to_end
 
@@ -25,6 +27,16 @@ def write(**values):
     for key, value in values.items():
         writer.register_key(key=f"/task/{key}", access=py_trees.common.Access.WRITE)
         writer.set(f"/task/{key}", value)
+
+
+def scale_under_bin_a(task, grams):
+    """A scale under bin-a reading `grams`."""
+    scale = type(task.cell.scale_of("tote"))(grams)
+    scale.name = "bin_a_scale"
+    scale.configure()
+    scale.activate()
+    task.cell.devices["bin_a_scale"] = scale
+    task.cell.locations["bin-a"].scale = "bin_a_scale"
 
 
 def tick(behaviour, task):
@@ -67,12 +79,7 @@ def test_a_drop_elsewhere_says_so_and_names_the_object_by_weight(cell_with_scale
 def test_a_drop_into_another_bin_is_tracked_there_by_that_bins_scale(cell_with_scale):
     task, events = cell_with_scale(800.0, good_spots=())
     task.masses = {"cup": 0.2, "mug": 0.35}
-    bin_scale = type(task.cell.scale_of("tote"))(200.0)  # bin-a, empty in the tracker, now weighs the cup
-    bin_scale.name = "bin_a_scale"
-    bin_scale.configure()
-    bin_scale.activate()
-    task.cell.devices["bin_a_scale"] = bin_scale
-    task.cell.locations["bin-a"].scale = "bin_a_scale"
+    scale_under_bin_a(task, 200.0)  # bin-a, empty in the tracker, now weighs the cup
     write(source_grams_before=1000.0)
     check = StillHolding()
     assert tick(check, task) is Status.FAILURE
@@ -80,6 +87,31 @@ def test_a_drop_into_another_bin_is_tracked_there_by_that_bins_scale(cell_with_s
     assert task.state.snapshot() == {"tote": [], "bin-a": ["cup"]}
     assert "into bin-a" in check.feedback_message
     assert task.cell.arm.pose().position == task.cell.arm._home_pose().position  # home, out of the cameras' view
+
+
+def test_a_stow_source_that_lists_unidentified_objects_loses_one_to_a_drop_outside(cell_with_scale):
+    """A stow's tote lists only how many objects it holds: an object dropped outside every
+    bin, named by weight or not, takes one of those entries with it."""
+    for grams_now, named in ((800.0, "cup"), (750.0, None)):  # 200 g: the cup; 250 g: no item
+        task, events = cell_with_scale(grams_now, good_spots=())
+        task.masses = {"cup": 0.2, "mug": 0.35}
+        task.state = StateTracker.for_locations(task.cell.locations, {"tote": ["unknown", "unknown"]},
+                                                task.masses)
+        write(source_grams_before=1000.0)
+        assert tick(StillHolding(), task) is Status.FAILURE
+        assert events == [("dropped", {"back_in_source": False, "name": named})]
+        assert task.state.snapshot()["tote"] == ["unknown"], named
+
+
+def test_an_unidentified_drop_into_another_bin_is_tracked_there_as_unidentified(cell_with_scale):
+    task, events = cell_with_scale(750.0, good_spots=())  # 250 g left: no item weighs that
+    task.masses = {"cup": 0.2, "mug": 0.35}
+    task.state = StateTracker.for_locations(task.cell.locations, {"tote": ["unknown", "unknown"]}, task.masses)
+    scale_under_bin_a(task, 250.0)  # bin-a, empty in the tracker, gained the 250 g
+    write(source_grams_before=1000.0)
+    assert tick(StillHolding(), task) is Status.FAILURE
+    assert events == [("dropped", {"back_in_source": False, "name": None, "landed_in": "bin-a"})]
+    assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": ["unknown"]}
 
 
 def test_a_double_pick_is_put_back_into_the_source(cell_with_scale):
@@ -149,3 +181,42 @@ def test_a_capture_with_every_camera_failing_is_one_fault_each_and_fails(cell_wi
     assert [f["device"] for f in faults] == ["cam_a", "cam_b"]  # each once, though the last one fails the step
     assert [d["ok"] for k, d in events if k == "recovery"] == [True, True]
     assert tick(Capture(cams), task) is Status.SUCCESS  # reconnected: the next capture has both views
+
+
+class _WeighOnce(TaskBehaviour):
+    """Weighs the tote once and keeps what `weigh` gave."""
+
+    def step(self):
+        self.grams = yield from self.weigh(self.task.cell.scale_of("tote"))
+        return Status.SUCCESS
+
+
+def _failing_scale(task, failures: int):
+    scale = task.cell.scale_of("tote")
+    real, left = scale._reading, [failures]
+
+    def reading():
+        if left[0] > 0:
+            left[0] -= 1
+            raise DeviceTimeout("tote_scale", "reading", "no answer in 0.5 s")
+        return real()
+    scale._reading = reading
+    return scale
+
+
+def test_a_scale_that_times_out_once_is_reconnected_and_read_again(cell_with_scale):
+    task, events = cell_with_scale(640.0)
+    _failing_scale(task, failures=1)
+    weigh = _WeighOnce()
+    assert tick(weigh, task) is Status.SUCCESS
+    assert weigh.grams == 640.0  # the weight is not lost to one timeout
+    assert [e for e, _ in events] == ["fault", "recovery"] and events[0][1]["degraded"] is True
+
+
+def test_a_scale_that_fails_twice_leaves_the_task_without_its_reading(cell_with_scale):
+    task, events = cell_with_scale(640.0)
+    _failing_scale(task, failures=2)
+    weigh = _WeighOnce()
+    assert tick(weigh, task) is Status.SUCCESS
+    assert weigh.grams is None
+    assert [e for e, _ in events] == ["fault", "recovery", "fault", "recovery"]
