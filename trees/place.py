@@ -3,16 +3,23 @@ from __future__ import annotations
 
 from py_trees.common import Status
 
+from perception.recognition import identify
 from trees.base import TaskBehaviour
-from trees.checks import report_drop
+from trees.checks import landed_in, report_drop
 from trees.tools import carry_over, holding, lower_and_release
-
 
 
 class PlaceInStorage(TaskBehaviour):
     """The goal says where the recognized object goes (a storage bin in a stow, the order's
     box or back into another bin in a pick), the planner picks the spot; the destination's
-    scale confirms the placement."""
+    scale confirms the placement.
+
+    What the tracker is told is what is known: an object recognized without confidence is
+    tracked as unidentified where the source listed it so (a stow's tote), unless the destination's weight gain, fused with what the
+    cameras saw, names it (weight is what an unsure or unweighed recognition lacked). An
+    object the destination's scale did not gain at all is not there: the scales say
+    whether it fell back into the source or into another bin, or left the cell.
+    """
 
     READS = ("recognition", "source_grams_before")
     WRITES = ("placed",)
@@ -33,21 +40,80 @@ class PlaceInStorage(TaskBehaviour):
             self.feedback_message = yield from report_drop(self, name, where="on the way to the destination",
                                                            name_by_weight=False)
             return Status.FAILURE
+        tracked = name if self._sure(recognition) or not self._source_lists_unidentified() else None
         with self.task.critical():  # let go and tracked belong together
             change = []
             down = yield from lower_and_release(cell, spot, motion,
-                                                released=lambda: change.append(self._moved(name, bin_name)))
+                                                released=lambda: change.append(self._moved(tracked, bin_name)))
             after = None if before is None else (yield from self.weigh(scale))
             gained = None if after is None else (after - before) / 1000.0
         expected = self.task.masses.get(name) if name else None
         confirmed = gained is None or expected is None or gained >= self.task.policy.place_confirm_fraction * expected
         self.bb.placed = {"bin": bin_name, "name": name, "gained_kg": gained, "confirmed": confirmed}
         self.task.emit("place", bin=bin_name, name=name, gained_kg=None if gained is None else round(gained, 4),
-                       confirmed=confirmed, contact=down.hit)
-        if change and change[0] is not None:
-            self._check(change[0], bin_name, recognition, gained)
+                       confirmed=confirmed, contact=down.hit, tracked_as=tracked or "unknown")
+        change = change[0] if change else None
         self.feedback_message = f"{name or 'unknown'} in {bin_name}" + ("" if confirmed else " (scale disagrees)")
+        if change is None:
+            return Status.SUCCESS
+        self._check(change, bin_name, recognition, gained)
+        mass = expected if expected is not None else (recognition.measured_mass if recognition else None)
+        if gained is not None and self._nothing_arrived(gained, mass):
+            with self.task.critical():
+                where = yield from self._not_there(change.item, bin_name, mass)
+            self.feedback_message = f"{name or 'unknown'} did not stay in {bin_name}: {where}"
+        elif gained is not None and recognition is not None and (tracked is None or recognition.measured_mass is None):
+            self._identify_by_gain(change.item, bin_name, recognition, gained)
         return Status.SUCCESS
+
+    def _sure(self, recognition) -> bool:
+        """A name the tracker may be told: recognized with confidence."""
+        return (recognition is not None and recognition.name is not None
+                and recognition.confidence >= self.task.policy.ambiguous_confidence)
+
+    def _source_lists_unidentified(self) -> bool:
+        """The source lists objects it holds as unidentified (a stow's tote): an unsure one
+        can leave it as such. A source listing names (a pick's bins) must lose a name."""
+        state = self.task.state
+        return state is not None and state.may_hold(self.source(), state.UNKNOWN)
+
+    def _nothing_arrived(self, gained_kg: float, mass_kg: float | None) -> bool:
+        """The destination gained (next to) nothing of an object of `mass_kg`."""
+        little = self.task.policy.back_in_source_g / 1000.0
+        return mass_kg is not None and gained_kg < min(little, self.task.policy.place_confirm_fraction * mass_kg)
+
+    def _not_there(self, entry: str, bin_name: str, mass: float):
+        """Where an object released over `bin_name` went, by the scales (a routine): the tracker
+        entry moves back to the source (its scale is back at its reading before the pick, or
+        cannot be read), to the bin that gained its weight, or out of the cell."""
+        state, now, source = self.task.state, self.task.clock.now(), self.source()
+        scale, before = self.task.cell.scale_of(source), self.read("source_grams_before")
+        grams = (yield from self.weigh(scale)) if scale is not None and before is not None else None
+        back = grams is not None and abs(before - grams) <= self.task.policy.back_in_source_g
+        where = source if back else (yield from landed_in(self, mass))
+        if where is None and grams is None:
+            where = source  # the source cannot be weighed: the likeliest place, and it is looked at next
+        if where is not None and where != bin_name:
+            state.move(entry, bin_name, where, now)
+        else:
+            state.remove(bin_name, entry, now)
+            where = None
+        state.touch(source, now)
+        self.task.emit("not_placed", bin=bin_name, item=entry, found_in=where)
+        return f"back in {where} (by its scale)" if where == source else (
+            f"in {where} (by its scale)" if where else "in no bin of the cell (no scale gained it)")
+
+    def _identify_by_gain(self, entry: str, bin_name: str, recognition, gained_kg: float) -> None:
+        """Name an object recognized without confidence or weight by the destination's gain
+        together with what the cameras saw; the tracker entry is renamed when that is sure."""
+        masses = self.candidate_masses()
+        result = identify(recognition.visual_distance, gained_kg, masses,
+                          visual_temperature=self.task.recognizer.temperature)
+        if not self._sure(result) or result.name == entry:
+            return
+        self.task.state.rename(bin_name, entry, result.name, self.task.clock.now())
+        self.task.emit("identified", bin=bin_name, was=entry, name=result.name,
+                       confidence=round(float(result.confidence), 4), by="destination scale")
 
     def _moved(self, name: str | None, bin_name: str):
         """Tell the state tracker the object is in `bin_name` (the moment it is let go)."""

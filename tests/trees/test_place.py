@@ -1,0 +1,106 @@
+"""Placing against a scripted cell: what the state tracker is told is what the scales and
+the recognition support (issue: a reactive tree, item 4)."""
+from types import SimpleNamespace
+
+import py_trees
+import pytest
+from py_trees.common import Status
+
+from executive.state import StateTracker
+from hal.interfaces import Scale
+from hal.types import ScaleReading
+from perception.types import RecognitionResult
+from trees.place import PlaceInStorage
+from ticking import run_to_end
+
+
+class BinScale(Scale):
+    """Under bin-a: reads `arrives` grams once the cup has let go (the object landed there)."""
+
+    def __init__(self, suction, arrives):
+        super().__init__("bin_a_scale")
+        self.suction, self.arrives = suction, arrives
+
+    def _reading(self):
+        return ScaleReading(0.0 if self.suction.is_on else self.arrives, True, 0.0)
+
+    def _tare(self):
+        pass
+
+    def _zero(self):
+        pass
+
+
+@pytest.fixture
+def placing(scripted):
+    def make(recognition, arrives_g, tote=("unknown", "unknown"), tote_now_g=800.0,
+             masses=(("cup", 0.2), ("mug", 0.35))):
+        task, events = scripted(good_spots=((0.6, 0.0),), tote_grams=tote_now_g)
+        scale = BinScale(task.cell.suction, arrives_g)
+        scale.configure()
+        scale.activate()
+        task.cell.devices["bin_a_scale"] = scale
+        task.cell.locations["bin-a"].scale = "bin_a_scale"
+        task.masses = dict(masses)
+        task.state = StateTracker.for_locations(task.cell.locations, {"tote": list(tote)}, task.masses)
+        task.recognizer = SimpleNamespace(temperature=0.05)
+        py_trees.blackboard.Blackboard.clear()
+        writer = py_trees.blackboard.Client(name="test")
+        for key, value in (("recognition", recognition), ("source_grams_before", 1000.0)):
+            writer.register_key(key=f"/task/{key}", access=py_trees.common.Access.WRITE)
+            writer.set(f"/task/{key}", value)
+        task.cell.suction.on()  # at home, over a good spot: holding
+        place = PlaceInStorage()
+        place.setup(task=task)
+        assert run_to_end(place, task)[0] is Status.SUCCESS
+        return task, events, place
+
+    return make
+
+
+def seen(name, confidence, measured=0.2, distances=None):
+    return RecognitionResult(name, confidence, [(name, confidence)], distances or {"cup": 0.10, "mug": 0.11},
+                             measured)
+
+
+def kinds(events):
+    return [k for k, _ in events]
+
+
+def test_a_sure_recognition_is_tracked_by_name(placing):
+    task, events, _ = placing(seen("cup", 0.9), arrives_g=200.0)
+    assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": ["cup"]}
+    assert dict(events)["place"]["tracked_as"] == "cup" and "identified" not in kinds(events)
+
+
+def test_an_unsure_recognition_is_named_by_the_destinations_gain_when_that_is_sure(placing):
+    """Unsure between look-alikes, unweighed (the source scale timed out): the 350 g the bin
+    gained names the mug."""
+    task, events, _ = placing(seen("cup", 0.5, measured=None), arrives_g=350.0)
+    assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": ["mug"]}
+    assert dict(events)["identified"] == {"bin": "bin-a", "was": "unknown", "name": "mug",
+                                          "confidence": pytest.approx(1.0, abs=1e-3), "by": "destination scale"}
+
+
+def test_an_unsure_recognition_the_gain_cannot_settle_is_tracked_as_unidentified(placing):
+    task, events, _ = placing(seen("cup", 0.5), arrives_g=202.0, masses=(("cup", 0.2), ("mug", 0.204)))
+    assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": ["unknown"]}
+    assert dict(events)["place"]["tracked_as"] == "unknown"
+
+
+def test_a_pick_source_listing_names_loses_the_best_guess_even_when_unsure(placing):
+    task, events, _ = placing(seen("cup", 0.5), arrives_g=202.0, tote=("cup", "mug"),
+                              masses=(("cup", 0.2), ("mug", 0.204)))
+    assert task.state.snapshot() == {"tote": ["mug"], "bin-a": ["cup"]}
+
+
+def test_an_object_the_destination_never_gained_is_tracked_where_the_scales_put_it(placing):
+    """Released over bin-a, it slid back into the tote: bin-a gained nothing and the tote is
+    back at its weight before the pick."""
+    task, events, place = placing(seen("cup", 0.9), arrives_g=0.0, tote_now_g=1000.0)
+    assert task.state.snapshot() == {"tote": ["cup", "unknown"], "bin-a": []}
+    assert dict(events)["not_placed"] == {"bin": "bin-a", "item": "cup", "found_in": "tote"}
+    assert "did not stay in bin-a: back in tote" in place.feedback_message
+    task, events, place = placing(seen("cup", 0.9), arrives_g=0.0, tote_now_g=800.0)  # nor in the tote
+    assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": []}
+    assert dict(events)["not_placed"]["found_in"] is None
