@@ -126,6 +126,7 @@ class PolicySettings:
     presentations: int = 2  # looks at an ambiguous object (turned a quarter each time)
     weight_candidates: int = 3  # still ambiguous: decide by weight among this many best candidates
     place_confirm_fraction: float = 0.5  # the destination's scale must gain this share of the item's mass
+    recheck_gain_kg: float = 0.02  # the destination gained this much more or less than the named item: name it again
 
 
 @dataclass

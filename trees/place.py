@@ -15,8 +15,10 @@ class PlaceInStorage(TaskBehaviour):
     scale confirms the placement.
 
     What the tracker is told is what is known: an object recognized without confidence is
-    tracked as unidentified where the source listed it so (a stow's tote), unless the destination's weight gain, fused with what the
-    cameras saw, names it (weight is what an unsure or unweighed recognition lacked). An
+    tracked as unidentified where the source listed it so (a stow's tote), unless the
+    destination's weight gain, fused with what the cameras saw, names it (weight is what an
+    unsure or unweighed recognition lacked); a name the destination's gain contradicts
+    (by more than `policy.recheck_gain_kg`: a bad source weight) is decided again that way. An
     object the destination's scale did not gain at all is not there: the scales say
     whether it fell back into the source or into another bin, or left the cell.
     """
@@ -40,7 +42,8 @@ class PlaceInStorage(TaskBehaviour):
             self.feedback_message = yield from report_drop(self, name, where="on the way to the destination",
                                                            name_by_weight=False)
             return Status.FAILURE
-        tracked = name if self._sure(recognition) or not self._source_lists_unidentified() else None
+        unidentified_source = self._source_lists_unidentified()
+        tracked = name if self._sure(recognition) or not unidentified_source else None
         with self.task.critical():  # let go and tracked belong together
             change = []
             down = yield from lower_and_release(cell, spot, motion,
@@ -60,9 +63,11 @@ class PlaceInStorage(TaskBehaviour):
         mass = expected if expected is not None else (recognition.measured_mass if recognition else None)
         if gained is not None and self._nothing_arrived(gained, mass):
             with self.task.critical():
-                where = yield from self._not_there(change.item, bin_name, mass)
+                where = yield from self._not_there(change.item, bin_name, mass, unidentified_source)
             self.feedback_message = f"{name or 'unknown'} did not stay in {bin_name}: {where}"
-        elif gained is not None and recognition is not None and (tracked is None or recognition.measured_mass is None):
+        elif gained is not None and recognition is not None and (
+                tracked is None or recognition.measured_mass is None
+                or (expected is not None and abs(gained - expected) > self.task.policy.recheck_gain_kg)):
             self._identify_by_gain(change.item, bin_name, recognition, gained)
         return Status.SUCCESS
 
@@ -82,10 +87,11 @@ class PlaceInStorage(TaskBehaviour):
         little = self.task.policy.back_in_source_g / 1000.0
         return mass_kg is not None and gained_kg < min(little, self.task.policy.place_confirm_fraction * mass_kg)
 
-    def _not_there(self, entry: str, bin_name: str, mass: float):
+    def _not_there(self, entry: str, bin_name: str, mass: float, unidentified_source: bool):
         """Where an object released over `bin_name` went, by the scales (a routine): the tracker
         entry moves back to the source (its scale is back at its reading before the pick, or
-        cannot be read), to the bin that gained its weight, or out of the cell."""
+        cannot be read; as unidentified where the source lists its objects so), to the bin
+        that gained its weight, or out of the cell."""
         state, now, source = self.task.state, self.task.clock.now(), self.source()
         scale, before = self.task.cell.scale_of(source), self.read("source_grams_before")
         grams = (yield from self.weigh(scale)) if scale is not None and before is not None else None
@@ -93,7 +99,11 @@ class PlaceInStorage(TaskBehaviour):
         where = source if back else (yield from landed_in(self, mass))
         if where is None and grams is None:
             where = source  # the source cannot be weighed: the likeliest place, and it is looked at next
-        if where is not None and where != bin_name:
+        if where == source and unidentified_source and entry != state.UNKNOWN:
+            # back among the source's unidentified objects: its next pick names it afresh
+            state.move(entry, bin_name, source, now)
+            state.rename(source, entry, state.UNKNOWN, now)
+        elif where is not None and where != bin_name:
             state.move(entry, bin_name, where, now)
         else:
             state.remove(bin_name, entry, now)
@@ -104,8 +114,9 @@ class PlaceInStorage(TaskBehaviour):
             f"in {where} (by its scale)" if where else "in no bin of the cell (no scale gained it)")
 
     def _identify_by_gain(self, entry: str, bin_name: str, recognition, gained_kg: float) -> None:
-        """Name an object recognized without confidence or weight by the destination's gain
-        together with what the cameras saw; the tracker entry is renamed when that is sure."""
+        """Name an object recognized without confidence or weight, or against the destination's
+        scale, by the destination's gain together with what the cameras saw; the tracker entry
+        is renamed when that is sure, else it keeps what it was told."""
         masses = self.candidate_masses()
         result = identify(recognition.visual_distance, gained_kg, masses,
                           visual_temperature=self.task.recognizer.temperature)

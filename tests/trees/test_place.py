@@ -98,9 +98,21 @@ def test_an_object_the_destination_never_gained_is_tracked_where_the_scales_put_
     """Released over bin-a, it slid back into the tote: bin-a gained nothing and the tote is
     back at its weight before the pick."""
     task, events, place = placing(seen("cup", 0.9), arrives_g=0.0, tote_now_g=1000.0)
-    assert task.state.snapshot() == {"tote": ["cup", "unknown"], "bin-a": []}
+    assert task.state.snapshot() == {"tote": ["unknown", "unknown"], "bin-a": []}  # named afresh at its next pick
     assert dict(events)["not_placed"] == {"bin": "bin-a", "item": "cup", "found_in": "tote"}
     assert "did not stay in bin-a: back in tote" in place.feedback_message
     task, events, place = placing(seen("cup", 0.9), arrives_g=0.0, tote_now_g=800.0)  # nor in the tote
     assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": []}
     assert dict(events)["not_placed"]["found_in"] is None
+    task, events, place = placing(seen("cup", 0.9), arrives_g=0.0, tote_now_g=1000.0, tote=("cup", "mug"))
+    assert task.state.snapshot() == {"tote": ["cup", "mug"], "bin-a": []}  # a source listing names gets the name back
+
+
+def test_a_name_the_destinations_gain_contradicts_is_decided_again_by_that_weight(placing):
+    """Sure by sight, with a bad source weight (the object still leaned on the tote): the
+    350 g the bin gained is the mug's, not the cup's 200 g."""
+    task, events, _ = placing(seen("cup", 0.9, measured=-0.002), arrives_g=350.0)
+    assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": ["mug"]}
+    assert dict(events)["identified"]["was"] == "cup"
+    task, events, _ = placing(seen("cup", 0.9), arrives_g=210.0)  # within policy.recheck_gain_kg: kept
+    assert task.state.snapshot()["bin-a"] == ["cup"] and "identified" not in kinds(events)
