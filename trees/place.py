@@ -55,21 +55,26 @@ class PlaceInStorage(TaskBehaviour):
         self.bb.placed = {"bin": bin_name, "name": name, "gained_kg": gained, "confirmed": confirmed}
         self.task.emit("place", bin=bin_name, name=name, gained_kg=None if gained is None else round(gained, 4),
                        confirmed=confirmed, contact=down.hit, tracked_as=tracked or "unknown")
-        change = change[0] if change else None
         self.feedback_message = f"{name or 'unknown'} in {bin_name}" + ("" if confirmed else " (scale disagrees)")
-        if change is None:
-            return Status.SUCCESS
-        self._check(change, bin_name, recognition, gained)
-        mass = expected if expected is not None else (recognition.measured_mass if recognition else None)
-        if gained is not None and self._nothing_arrived(gained, mass):
-            with self.task.critical():
-                where = yield from self._not_there(change.item, bin_name, mass, unidentified_source)
-            self.feedback_message = f"{name or 'unknown'} did not stay in {bin_name}: {where}"
-        elif gained is not None and recognition is not None and (
-                tracked is None or recognition.measured_mass is None
-                or (expected is not None and abs(gained - expected) > self.task.policy.recheck_gain_kg)):
-            self._identify_by_gain(change.item, bin_name, recognition, gained)
+        if change and change[0] is not None:
+            self._check(change[0], bin_name, recognition, gained)
+            if gained is not None:
+                yield from self._account(change[0].item, bin_name, recognition, gained, unidentified_source)
         return Status.SUCCESS
+
+    def _account(self, entry: str, bin_name: str, recognition, gained: float, unidentified_source: bool):
+        """What the destination's gain says of the object tracked as `entry` (a routine)."""
+        name = recognition.name if recognition is not None else None
+        expected = self.task.masses.get(name) if name else None
+        mass = expected if expected is not None else (recognition.measured_mass if recognition else None)
+        if self._nothing_arrived(gained, mass):
+            with self.task.critical():
+                where = yield from self._not_there(entry, bin_name, mass, unidentified_source)
+            self.feedback_message = f"{name or 'unknown'} did not stay in {bin_name}: {where}"
+        elif recognition is not None and (
+                entry == self.task.state.UNKNOWN or recognition.measured_mass is None
+                or (expected is not None and abs(gained - expected) > self.task.policy.recheck_gain_kg)):
+            self._identify_by_gain(entry, bin_name, recognition, gained)
 
     def _sure(self, recognition) -> bool:
         """A name the tracker may be told: recognized with confidence."""
@@ -110,8 +115,11 @@ class PlaceInStorage(TaskBehaviour):
             where = None
         state.touch(source, now)
         self.task.emit("not_placed", bin=bin_name, item=entry, found_in=where)
-        return f"back in {where} (by its scale)" if where == source else (
-            f"in {where} (by its scale)" if where else "in no bin of the cell (no scale gained it)")
+        if where is None:
+            return "in no bin of the cell (no scale gained it)"
+        if where != source:
+            return f"in {where} (by its scale)"
+        return f"back in {where} " + ("(by its scale)" if grams is not None else "(assumed: its scale gave no reading)")
 
     def _identify_by_gain(self, entry: str, bin_name: str, recognition, gained_kg: float) -> None:
         """Name an object recognized without confidence or weight, or against the destination's
