@@ -45,6 +45,7 @@ class StateTracker:
     log: list[Change] = field(default_factory=list)
     discrepancies: list[Discrepancy] = field(default_factory=list)
     touched: set[str] = field(default_factory=set)  # locations whose contents may have shifted
+    weighed: dict[str, float] = field(default_factory=dict)  # each location's last scale reading the tree noted, kg
 
     @classmethod
     def for_locations(cls, locations, initial: dict[str, list[str]] | None = None,
@@ -136,6 +137,17 @@ class StateTracker:
         if any(i not in self.masses for i in items):
             return None
         return float(sum(self.masses[i] for i in items))
+
+    def note_reading(self, location: str, kg: float) -> None:
+        """What `location`'s scale read after the tree's last change there."""
+        self._location(location)
+        self.weighed[location] = float(kg)
+
+    def baseline_kg(self, location: str) -> float | None:
+        """What `location`'s scale should read now: from the catalog masses of what it holds,
+        or, where it holds an unidentified object (no catalog mass), the last reading noted."""
+        expected = self.expected_kg(location)
+        return expected if expected is not None else self.weighed.get(location)
 
     def snapshot(self) -> dict[str, list[str]]:
         return {loc: sorted(items) for loc, items in self.contents.items()}

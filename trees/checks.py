@@ -80,15 +80,18 @@ def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, 
 
 
 def landed_in(behaviour: TaskBehaviour, mass: float):
-    """The other location whose scale reads `mass` kg more than the tracker expects there (a routine)."""
+    """The other location whose scale reads `mass` kg more than the tracker expects there
+    (`StateTracker.baseline_kg`: a bin holding an unidentified object is judged against its
+    last reading) (a routine)."""
     task = behaviour.task
     for loc in task.cell.locations:
         scale = task.cell.scale_of(loc)
-        expected = task.state.expected_kg(loc) if loc != behaviour.source() else None
+        expected = task.state.baseline_kg(loc) if loc != behaviour.source() else None
         if scale is None or expected is None:
             continue
         grams = yield from behaviour.weigh(scale)
         if grams is not None and abs(grams / 1000.0 - expected - mass) <= task.policy.by_weight_kg:
+            task.state.note_reading(loc, grams / 1000.0)
             return loc
     return None
 

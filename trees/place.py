@@ -50,6 +50,8 @@ class PlaceInStorage(TaskBehaviour):
                                                 released=lambda: change.append(self._moved(tracked, bin_name)))
             after = None if before is None else (yield from self.weigh(scale))
             gained = None if after is None else (after - before) / 1000.0
+            if after is not None and self.task.state is not None:
+                self.task.state.note_reading(bin_name, after / 1000.0)
         expected = self.task.masses.get(name) if name else None
         confirmed = gained is None or expected is None or gained >= self.task.policy.place_confirm_fraction * expected
         self.bb.placed = {"bin": bin_name, "name": name, "gained_kg": gained, "confirmed": confirmed}

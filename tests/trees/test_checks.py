@@ -114,6 +114,20 @@ def test_an_unidentified_drop_into_another_bin_is_tracked_there_as_unidentified(
     assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": ["unknown"]}
 
 
+def test_a_drop_into_a_bin_holding_an_unidentified_object_is_judged_by_its_last_reading(cell_with_scale):
+    """bin-a holds an object tracked as unknown (no catalog mass): the 200 g it gained over
+    its last noted reading is the dropped cup."""
+    task, events = cell_with_scale(800.0, good_spots=())
+    task.masses = {"cup": 0.2, "mug": 0.35}
+    task.state = StateTracker.for_locations(task.cell.locations, {"tote": ["cup"], "bin-a": ["unknown"]}, task.masses)
+    task.state.note_reading("bin-a", 0.1)
+    scale_under_bin_a(task, 300.0)
+    write(source_grams_before=1000.0)
+    assert tick(StillHolding(), task) is Status.FAILURE
+    assert events == [("dropped", {"back_in_source": False, "name": "cup", "landed_in": "bin-a"})]
+    assert task.state.snapshot() == {"tote": [], "bin-a": ["cup", "unknown"]}
+
+
 def test_a_double_pick_is_put_back_into_the_source(cell_with_scale):
     task, events = cell_with_scale(500.0)
     task.cell.suction.on()
