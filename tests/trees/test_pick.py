@@ -210,3 +210,22 @@ def test_flush_grasps_the_slot_check_refused_come_back_only_when_nothing_else_is
     flush = [p for p in read("proposals") if p.primitive == FLUSH_GRASP]
     assert flush and all(p.position[0] > 0.25 for p in flush)
     assert max(p.score for p in flush) <= DOUBTFUL_SCORE
+
+
+@pytest.mark.parametrize("tote_now, dropped", [(1000.0, False), (800.0, True)])
+def test_an_object_lost_during_the_lift_that_did_not_fall_back_is_a_drop(scripted, tote_now, dropped):
+    """Back in the tote (its scale at the reading before the pick): a failed attempt, nothing
+    more. 200 g short: it went over the wall, and the tracker's tote loses it."""
+    from executive.state import StateTracker
+    task, events = scripted(good_spots=[(0.0, 0.0)], tote_grams=tote_now)
+    task.state = StateTracker.for_locations(task.cell.locations, {"tote": ["unknown", "unknown"]}, {"cup": 0.2})
+    task.masses = {"cup": 0.2}
+    run(SelectProposal(), task, proposals=[prop(0.0, 0.0, 0.9)], source_grams_before=1000.0)
+    task.cell.suction.drop_on_lift = True
+    assert run(PickWithPrimitives(), task) is Status.FAILURE
+    drops = [data for kind, data in events if kind == "dropped"]
+    if dropped:
+        assert drops == [{"back_in_source": False, "name": "cup", "where": "during the lift"}]
+        assert task.state.snapshot()["tote"] == ["unknown"]
+    else:
+        assert drops == [] and task.state.snapshot()["tote"] == ["unknown", "unknown"]
