@@ -127,6 +127,7 @@ class PolicySettings:
     weight_candidates: int = 3  # still ambiguous: decide by weight among this many best candidates
     place_confirm_fraction: float = 0.5  # the destination's scale must gain this share of the item's mass
     recheck_gain_kg: float = 0.02  # the destination gained this much more or less than the named item: name it again
+    rename_confidence: float = 0.9  # naming it again by the destination's gain overrides the tree's answer only this sure
 
 
 @dataclass

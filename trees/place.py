@@ -126,12 +126,13 @@ class PlaceInStorage(TaskBehaviour):
     def _identify_by_gain(self, entry: str, bin_name: str, recognition, gained_kg: float) -> None:
         """Name an object recognized without confidence or weight, or against the destination's
         scale, by the destination's gain together with what the cameras saw; the tracker entry
-        is renamed when that is sure, else it keeps what it was told."""
+        is renamed when that is at least `policy.rename_confidence` sure, else it keeps what it
+        was told."""
         masses = self.candidate_masses()
         result = identify(recognition.visual_distance, gained_kg, masses,
                           visual_temperature=self.task.recognizer.temperature)
-        if not self._sure(result) or result.name == entry:
-            return
+        if result.name is None or result.confidence < self.task.policy.rename_confidence or result.name == entry:
+            return  # a second opinion overrides the first only when it is clearly better founded
         self.task.state.rename(bin_name, entry, result.name, self.task.clock.now())
         self.task.emit("identified", bin=bin_name, was=entry, name=result.name,
                        confidence=round(float(result.confidence), 4), by="destination scale")
