@@ -38,6 +38,19 @@ def report_drop(behaviour: TaskBehaviour, name: str | None = None, where: str | 
         return (yield from _report_drop(behaviour, name, where, name_by_weight))
 
 
+def check_source_after_release(behaviour: TaskBehaviour, where: str):
+    """After an object was let go over the source, or slipped from the tool above it: the
+    source scale should be back at its reading before the pick. When it is not (the object
+    bounced over the wall, or pushed another one out), that is a drop, and the tracker is
+    told as for one (`report_drop`). A routine; the next capture sees the rest."""
+    scale, before = behaviour.task.cell.scale_of(behaviour.source()), behaviour.read("source_grams_before")
+    if scale is None or before is None:
+        return
+    now = yield from behaviour.weigh(scale)
+    if now is not None and abs(before - now) > behaviour.task.policy.back_in_source_g:
+        yield from report_drop(behaviour, None, where=where)
+
+
 def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, name_by_weight: bool):
     task = behaviour.task
     cell = task.cell

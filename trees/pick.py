@@ -11,7 +11,7 @@ from hal.errors import SafetyViolation
 from hal.types import Pose
 from perception.surface_colour import patch_colour
 from trees.base import TaskBehaviour
-from trees.checks import report_drop
+from trees.checks import check_source_after_release
 from trees.motion import above, pose_along
 from trees.primitives import LEAK, PRIMITIVES, Outcome, Place, overshoot_above_floor, suction_axis
 from trees.tools import GRIPPER_TOOL, holding, lower_and_release, stop_holding, tool_for
@@ -102,7 +102,7 @@ class PickWithPrimitives(TaskBehaviour):
                 pick = Pick(proposal, outcome.axis, outcome.contact, primitive.tool)  # type: ignore[arg-type]
                 if not (yield from lift(cell, pick, motion)):
                     outcome = Outcome(False, "lost during lift", None, outcome.axis, outcome.reading)
-                    yield from self._account_for_lost_lift()
+                    yield from check_source_after_release(self, where="during the lift")
                 elif (yield from self._two_or_more()):  # weighed before leaving the bin: back in at once
                     yield from lower_and_release(cell, np.asarray(pick.contact.xyz, dtype=float), motion)
                     outcome = Outcome(False, "double pick", None, outcome.axis, outcome.reading)
@@ -135,17 +135,6 @@ class PickWithPrimitives(TaskBehaviour):
         xy = np.asarray(proposal.position, dtype=float)[:2]
         radius = self.task.motion.disturbance_radius
         return any(float(np.linalg.norm(xy - d)) < radius for d in disturbed)
-
-    def _account_for_lost_lift(self):
-        """An object lost during the lift mostly falls back into the source; when the source
-        scale says it did not (it was flung over the wall), it is a drop: the tracker is told
-        as for one lost in transfer (`report_drop`). A routine."""
-        scale, before = self.task.cell.scale_of(self.source()), self.read("source_grams_before")
-        if scale is None or before is None:
-            return
-        now = yield from self.weigh(scale)
-        if now is not None and abs(before - now) > self.task.policy.back_in_source_g:
-            yield from report_drop(self, None, where="during the lift")
 
     def _two_or_more(self):
         """The source scale lost more than any one item it holds weighs (a routine)."""

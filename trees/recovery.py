@@ -27,6 +27,7 @@ from hal.actions import Timer
 from hal.errors import HalError, ProtectiveStop
 from hal.interfaces import Arm, LifecycleState, ParallelGripper, SuctionCup
 from trees.base import TaskBehaviour
+from trees.checks import check_source_after_release
 from trees.motion import above
 from trees.tools import holding, put_back
 
@@ -50,6 +51,7 @@ class DeviceFaulted(TaskBehaviour):
 class RecoverDevice(TaskBehaviour):
     """Reconnect the faulted device with backoff; home the arm and put back what it holds."""
 
+    READS = ("source_grams_before",)
     WRITES = ("fault",)
 
     def step(self):
@@ -114,8 +116,10 @@ class RecoverDevice(TaskBehaviour):
         cell, motion = self.task.cell, self.task.motion
         yield arm.start_move_to(above(arm.pose().xyz, motion.safe_z))
         if holding(cell):  # still holding: back where it came from, then start over
+            reason = f"{self.read('fault').device} fault"
             yield from put_back(cell, self.source(), motion)
-            self.task.emit("put_back", location=self.source(), reason=f"{self.read('fault').device} fault")
+            self.task.emit("put_back", location=self.source(), reason=reason)
+            yield from check_source_after_release(self, where=f"when put back after the {reason}")
         yield arm.start_home()
 
 
@@ -136,6 +140,7 @@ class PutDownAfterRefusal(TaskBehaviour):
     """A refused motion left the arm where it was: put back what the tool holds and go
     home. No device is reconnected, and no fault is counted: the envelope is working."""
 
+    READS = ("source_grams_before",)
     WRITES = ("refusal",)
 
     def step(self):
@@ -146,6 +151,7 @@ class PutDownAfterRefusal(TaskBehaviour):
         if holding(cell):
             yield from put_back(cell, self.source(), motion)
             self.task.emit("put_back", location=self.source(), reason=f"{refusal.operation} refused")
+            yield from check_source_after_release(self, where=f"when put back after the refused {refusal.operation}")
         yield arm.start_home()
         self.feedback_message = f"after the refused {refusal.operation}: arm home, nothing held"
         return Status.SUCCESS

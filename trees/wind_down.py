@@ -18,6 +18,7 @@ from py_trees.common import Status
 
 from hal.errors import HalError
 from trees.base import TaskBehaviour
+from trees.checks import check_source_after_release
 from trees.motion import above
 from trees.tools import gripping, holding, put_back, stop_holding
 
@@ -72,6 +73,8 @@ class PutDownHeld(TaskBehaviour):
     """Whatever the tool holds goes back into the source it came from; the tool is left
     empty (vacuum off, jaws open) and the arm home."""
 
+    READS = ("source_grams_before",)
+
     def step(self):
         """SUCCESS in any case: the task ends. A device that fails here (the arm that faulted
         is why the budget ran out) leaves things as they are, and the trace says so; so does
@@ -93,8 +96,10 @@ class PutDownHeld(TaskBehaviour):
         source = self.source()
         held = holding(cell)
         if held:
+            reason = self.task.ending or "wind down"
             yield from put_back(cell, source, motion)
-            self.task.emit("put_back", location=source, reason=self.task.ending or "wind down")
+            self.task.emit("put_back", location=source, reason=reason)
+            yield from check_source_after_release(self, where=f"when put back ({reason})")
         elif gripping(cell) or cell.suction.reading().on:
             yield from stop_holding(cell)
         yield cell.arm.start_move_to(above(cell.arm.pose().xyz, motion.safe_z))

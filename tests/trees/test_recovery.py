@@ -129,3 +129,26 @@ def test_a_protective_stop_while_recovering_latches_again_one_ack_moves_once(scr
     assert [k for k, _ in events if k in ("fault", "latched", "acknowledged", "recovery")] == \
         ["fault", "latched", "acknowledged", "latched", "acknowledged", "recovery"]
     assert task.latched is None and arm.state is LifecycleState.ACTIVE
+
+
+@pytest.mark.parametrize("tote_now, dropped", [(1000.0, False), (800.0, True)])
+def test_an_object_put_back_after_a_fault_that_the_source_scale_misses_is_a_drop(scripted, tote_now, dropped):
+    """Put back over the tote after an arm fault: the tote's scale at its reading before the
+    pick is the end of it; 200 g short, the object went elsewhere and the tracker is told."""
+    from executive.state import StateTracker
+    task, events = scripted(good_spots=[(0.6, 0.0)], tote_grams=tote_now)
+    task.masses = {"cup": 0.2}
+    task.state = StateTracker.for_locations(task.cell.locations, {"tote": ["unknown", "unknown"]}, task.masses)
+    writer = py_trees.blackboard.Client(name="test")
+    writer.register_key(key="/task/source_grams_before", access=py_trees.common.Access.WRITE)
+    writer.set("/task/source_grams_before", 1000.0)
+    task.cell.suction.on()
+    inject(task.cell.arm, FaultSpec("arm", "move_to", "fault", at=(1,)))
+    root = py_trees.composites.Selector("root", memory=True, children=[MoveArm("move"), create_recovery_tree()])
+    assert tick(root, task) is Status.SUCCESS
+    drops = [data for kind, data in events if kind == "dropped"]
+    if dropped:
+        assert drops == [{"back_in_source": False, "name": "cup", "where": "when put back after the arm fault"}]
+        assert task.state.snapshot()["tote"] == ["unknown"]
+    else:
+        assert drops == [] and task.state.snapshot()["tote"] == ["unknown", "unknown"]
