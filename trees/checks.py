@@ -129,9 +129,11 @@ class StillHolding(TaskBehaviour):
 
 class SinglePick(TaskBehaviour):
     """A double pick: the recognizer says so (too heavy for what it looks like), or the
-    weight is more than any item the source can hold weighs: put it all back."""
+    weight is more than any item the source can hold weighs: put it all back (and check
+    with the source scale that it all came back: what came up with it may have fallen
+    elsewhere)."""
 
-    READS = ("recognition",)
+    READS = ("recognition", "source_grams_before")
 
     def step(self):
         result = self.read("recognition")
@@ -141,6 +143,7 @@ class SinglePick(TaskBehaviour):
         yield from put_back(self.task.cell, source.name, self.task.motion)
         self.task.emit("put_back", location=source.name, reason="double pick",
                        measured_kg=result.measured_mass, name=result.name)
+        yield from check_source_after_release(self, where="when a double pick was put back")
         self.feedback_message = (f"double pick ({result.measured_mass * 1000:.0f} g for {result.name or 'unknown'}): "
                                  f"put back in {source.name}")
         return Status.FAILURE

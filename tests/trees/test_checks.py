@@ -142,6 +142,20 @@ def test_a_double_pick_is_put_back_into_the_source(cell_with_scale):
     assert "put back in tote" in check.feedback_message
 
 
+def test_what_a_double_pick_pulled_out_and_the_source_scale_misses_is_a_drop(cell_with_scale):
+    """Put back, the tote is still 200 g short of its reading before the pick: the cup
+    came up with it and fell outside; the tracker is told."""
+    task, events = cell_with_scale(800.0)
+    task.masses = {"cup": 0.2, "mug": 0.35}
+    task.cell.suction.on()
+    write(recognition=RecognitionResult("mug", 0.9, [("mug", 0.9)], measured_mass=0.55, double_pick=True),
+          source_grams_before=1000.0)
+    assert tick(SinglePick(), task) is Status.FAILURE
+    assert [k for k, _ in events] == ["put_back", "dropped"]
+    assert events[1][1] == {"back_in_source": False, "name": "cup", "where": "when a double pick was put back"}
+    assert task.state.snapshot()["tote"] == []
+
+
 def test_a_single_pick_goes_on(cell_with_scale):
     task, events = cell_with_scale(800.0)
     write(recognition=RecognitionResult("cup", 0.99, measured_mass=0.2))
