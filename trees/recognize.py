@@ -37,8 +37,10 @@ class Recognize(TaskBehaviour):
     its reading now. An ambiguous answer (confidence under `policy.ambiguous_confidence`) is handled as the
     paper's system does: show the object again turned a quarter about the tool axis (up
     to `policy.presentations` views in all, distances merged), then decide by weight alone among
-    the best candidates, and else leave it unknown. SUCCESS with a result even when unsure
-    (`name` may be None): the place step decides what an unknown object means.
+    the best candidates, and else leave it unknown. A weight under half the lightest
+    candidate's is no weight (the object still rests on the source): recognition goes on
+    by sight, and the destination's scale weighs it later. SUCCESS with a result even when
+    unsure (`name` may be None): the place step decides what an unknown object means.
     """
 
     READS = ("recognition_frames", "tcp_at_capture", "source_grams_before")
@@ -54,11 +56,14 @@ class Recognize(TaskBehaviour):
         if scale is not None and before is not None:
             now = yield from self.weigh(scale)
             measured = None if now is None else (before - now) / 1000.0
+        masses = self.candidate_masses()
+        unusable = measured if measured is not None and self._implausible(measured, masses) else None
+        if unusable is not None:
+            measured = None
         if not seen and measured is None:
             self.feedback_message = "object not visible and no scale"
             return Status.FAILURE
         allowed = self._candidates()
-        masses = self.candidate_masses()
         temperature = self.task.recognizer.temperature
         result = identify(self._among(distances, allowed), measured, masses, visual_temperature=temperature)
         presentations, method = 1, "images and weight"
@@ -77,11 +82,20 @@ class Recognize(TaskBehaviour):
         self.task.emit("recognition", name=result.name, confidence=round(float(result.confidence), 4),
                        measured_kg=None if measured is None else round(measured, 4),
                        candidates=[[n, round(float(s), 4)] for n, s in result.candidates[:3]],
-                       views_seen=seen, presentations=presentations, method=method)
+                       views_seen=seen, presentations=presentations, method=method,
+                       **({} if unusable is None else {"unusable_weight_kg": round(unusable, 4)}))
         weight = "" if measured is None else f", {measured * 1000:.0f} g"
         extra = "" if presentations == 1 else f", {presentations} presentations"
         self.feedback_message = f"{result.name} ({result.confidence:.2f}{weight}{extra}; {method})"
         return Status.SUCCESS
+
+    @staticmethod
+    def _implausible(measured_kg: float, masses: dict[str, float]) -> bool:
+        """The source lost less than half of what the lightest candidate weighs while the
+        tool holds something: the object still rests on the source, or leans across its
+        wall, and the weight says nothing of what it is (naming by it picks the lightest
+        item)."""
+        return bool(masses) and measured_kg < 0.5 * min(masses.values())
 
     def _candidates(self) -> set[str] | None:
         """What the held object can be: what the state tracker lists where it came from."""

@@ -118,3 +118,15 @@ def test_still_ambiguous_is_unknown(station):
     result = result_of(rec)
     assert events[-1][1]["method"] == "unknown" and result.confidence < PolicySettings().ambiguous_confidence
     assert cam.captures == 2
+
+
+def test_a_weight_under_half_the_lightest_item_is_no_weight(station):
+    """The tote lost 2 g while the tool holds something (it still leans on the pile): that
+    weight would name the lightest item; recognition goes on by sight alone."""
+    looks = [{"cup": 0.3, "box": 0.3}]
+    rec, task, events, cam = station(looks, {"cup": 0.024, "box": 0.128}, 998.0)
+    result = result_of(rec)
+    event = events[-1][1]
+    assert result.measured_mass is None and event["measured_kg"] is None
+    assert event["unusable_weight_kg"] == pytest.approx(0.002)
+    assert event["method"] == "unknown"  # not "weight among candidates" naming the 24 g cup
