@@ -38,17 +38,37 @@ def report_drop(behaviour: TaskBehaviour, name: str | None = None, where: str | 
         return (yield from _report_drop(behaviour, name, where, name_by_weight))
 
 
+def weigh_source_against_before(behaviour: TaskBehaviour):
+    """The source scale now (grams) and whether it is back at its reading before the pick
+    (within `policy.back_in_source_g`); (None, None) without a scale, a reading before the
+    pick, or a reading now. A routine: `grams, back = yield from weigh_source_against_before(b)`."""
+    scale, before = behaviour.task.cell.scale_of(behaviour.source()), behaviour.read("source_grams_before")
+    if scale is None or before is None:
+        return None, None
+    now = yield from behaviour.weigh(scale)
+    if now is None:
+        return None, None
+    return now, abs(before - now) <= behaviour.task.policy.back_in_source_g
+
+
 def check_source_after_release(behaviour: TaskBehaviour, where: str):
     """After an object was let go over the source, or slipped from the tool above it: the
     source scale should be back at its reading before the pick. When it is not (the object
     bounced over the wall, or pushed another one out), that is a drop, and the tracker is
     told as for one (`report_drop`). A routine; the next capture sees the rest."""
-    scale, before = behaviour.task.cell.scale_of(behaviour.source()), behaviour.read("source_grams_before")
-    if scale is None or before is None:
-        return
-    now = yield from behaviour.weigh(scale)
-    if now is not None and abs(before - now) > behaviour.task.policy.back_in_source_g:
+    _, back = yield from weigh_source_against_before(behaviour)
+    if back is False:
         yield from report_drop(behaviour, None, where=where)
+
+
+def put_back_and_check(behaviour: TaskBehaviour, reason: str, where: str, **event):
+    """Put what the tool holds back into the source, say so (a `put_back` event with
+    `reason` and `event`), and check with the source scale that it is there
+    (`check_source_after_release`, the drop said to be `where`). A routine."""
+    source = behaviour.source()
+    yield from put_back(behaviour.task.cell, source, behaviour.task.motion)
+    behaviour.task.emit("put_back", location=source, reason=reason, **event)
+    yield from check_source_after_release(behaviour, where=where)
 
 
 def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, name_by_weight: bool):
@@ -58,13 +78,11 @@ def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, 
     yield cell.arm.start_move_to(above(cell.arm.pose().xyz, task.motion.safe_z))
     yield cell.arm.start_home()  # out of the way, and by then what fell has landed on a scale
     source = behaviour.source()
-    scale, before = cell.scale_of(source), behaviour.read("source_grams_before")
-    back, by_weight = None, False
-    now = (yield from behaviour.weigh(scale)) if scale is not None and before is not None else None
-    if now is not None:
-        lost_kg = (before - now) / 1000.0
-        back = abs(lost_kg) * 1000.0 <= task.policy.back_in_source_g
-        if not back and name is None and name_by_weight:
+    by_weight = False
+    now, back = yield from weigh_source_against_before(behaviour)
+    if back is False:
+        lost_kg = (behaviour.read("source_grams_before") - now) / 1000.0
+        if name is None and name_by_weight:
             name, by_weight = _by_weight(behaviour, lost_kg), True
     state = task.state
     landed = None
@@ -139,13 +157,10 @@ class SinglePick(TaskBehaviour):
         result = self.read("recognition")
         if result is None or not (result.double_pick or self._heavier_than_any(result)):
             return Status.SUCCESS
-        source = self.task.cell.locations[self.source()]
-        yield from put_back(self.task.cell, source.name, self.task.motion)
-        self.task.emit("put_back", location=source.name, reason="double pick",
-                       measured_kg=result.measured_mass, name=result.name)
-        yield from check_source_after_release(self, where="when a double pick was put back")
+        yield from put_back_and_check(self, "double pick", "when a double pick was put back",
+                                      measured_kg=result.measured_mass, name=result.name)
         self.feedback_message = (f"double pick ({result.measured_mass * 1000:.0f} g for {result.name or 'unknown'}): "
-                                 f"put back in {source.name}")
+                                 f"put back in {self.source()}")
         return Status.FAILURE
 
     def _heavier_than_any(self, result) -> bool:

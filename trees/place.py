@@ -5,7 +5,7 @@ from py_trees.common import Status
 
 from perception.recognition import identify
 from trees.base import TaskBehaviour
-from trees.checks import landed_in, report_drop
+from trees.checks import landed_in, report_drop, weigh_source_against_before
 from trees.tools import carry_over, holding, lower_and_release
 
 
@@ -61,13 +61,15 @@ class PlaceInStorage(TaskBehaviour):
         if change and change[0] is not None:
             self._check(change[0], bin_name, recognition, gained)
             if gained is not None:
-                yield from self._account(change[0].item, bin_name, recognition, gained, unidentified_source)
+                yield from self._account(change[0].item, bin_name, recognition, gained, expected,
+                                         unidentified_source)
         return Status.SUCCESS
 
-    def _account(self, entry: str, bin_name: str, recognition, gained: float, unidentified_source: bool):
-        """What the destination's gain says of the object tracked as `entry` (a routine)."""
+    def _account(self, entry: str, bin_name: str, recognition, gained: float, expected: float | None,
+                 unidentified_source: bool):
+        """What the destination's gain says of the object tracked as `entry` (`expected`: the
+        catalog mass of the name it was recognized as) (a routine)."""
         name = recognition.name if recognition is not None else None
-        expected = self.task.masses.get(name) if name else None
         mass = expected if expected is not None else (recognition.measured_mass if recognition else None)
         if self._nothing_arrived(gained, mass):
             with self.task.critical():
@@ -100,9 +102,7 @@ class PlaceInStorage(TaskBehaviour):
         cannot be read; as unidentified where the source lists its objects so), to the bin
         that gained its weight, or out of the cell."""
         state, now, source = self.task.state, self.task.clock.now(), self.source()
-        scale, before = self.task.cell.scale_of(source), self.read("source_grams_before")
-        grams = (yield from self.weigh(scale)) if scale is not None and before is not None else None
-        back = grams is not None and abs(before - grams) <= self.task.policy.back_in_source_g
+        grams, back = yield from weigh_source_against_before(self)
         where = source if back else (yield from landed_in(self, mass))
         if where is None and grams is None:
             where = source  # the source cannot be weighed: the likeliest place, and it is looked at next

@@ -27,9 +27,9 @@ from hal.actions import Timer
 from hal.errors import HalError, ProtectiveStop
 from hal.interfaces import Arm, LifecycleState, ParallelGripper, SuctionCup
 from trees.base import TaskBehaviour
-from trees.checks import check_source_after_release
+from trees.checks import put_back_and_check
 from trees.motion import above
-from trees.tools import holding, put_back
+from trees.tools import holding
 
 BACKOFF_S = (0.05, 0.2, 0.8)  # waits before each reconnect attempt
 LATCH_POLL_S = 0.5  # while latched, how often the tree looks for the acknowledgement
@@ -117,9 +117,7 @@ class RecoverDevice(TaskBehaviour):
         yield arm.start_move_to(above(arm.pose().xyz, motion.safe_z))
         if holding(cell):  # still holding: back where it came from, then start over
             reason = f"{self.read('fault').device} fault"
-            yield from put_back(cell, self.source(), motion)
-            self.task.emit("put_back", location=self.source(), reason=reason)
-            yield from check_source_after_release(self, where=f"when put back after the {reason}")
+            yield from put_back_and_check(self, reason, f"when put back after the {reason}")
         yield arm.start_home()
 
 
@@ -149,9 +147,8 @@ class PutDownAfterRefusal(TaskBehaviour):
         arm = cell.arm
         yield arm.start_move_to(above(arm.pose().xyz, motion.safe_z))
         if holding(cell):
-            yield from put_back(cell, self.source(), motion)
-            self.task.emit("put_back", location=self.source(), reason=f"{refusal.operation} refused")
-            yield from check_source_after_release(self, where=f"when put back after the refused {refusal.operation}")
+            yield from put_back_and_check(self, f"{refusal.operation} refused",
+                                          f"when put back after the refused {refusal.operation}")
         yield arm.start_home()
         self.feedback_message = f"after the refused {refusal.operation}: arm home, nothing held"
         return Status.SUCCESS

@@ -18,9 +18,9 @@ from py_trees.common import Status
 
 from hal.errors import HalError
 from trees.base import TaskBehaviour
-from trees.checks import check_source_after_release
+from trees.checks import put_back_and_check
 from trees.motion import above
-from trees.tools import gripping, holding, put_back, stop_holding
+from trees.tools import gripping, holding, stop_holding
 
 
 class _StopCondition(TaskBehaviour):
@@ -97,9 +97,7 @@ class PutDownHeld(TaskBehaviour):
         held = holding(cell)
         if held:
             reason = self.task.ending or "wind down"
-            yield from put_back(cell, source, motion)
-            self.task.emit("put_back", location=source, reason=reason)
-            yield from check_source_after_release(self, where=f"when put back ({reason})")
+            yield from put_back_and_check(self, reason, f"when put back ({reason})")
         elif gripping(cell) or cell.suction.reading().on:
             yield from stop_holding(cell)
         yield cell.arm.start_move_to(above(cell.arm.pose().xyz, motion.safe_z))
