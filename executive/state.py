@@ -143,6 +143,11 @@ class StateTracker:
         self._location(location)
         self.weighed[location] = float(kg)
 
+    def forget_reading(self, location: str) -> None:
+        """`location` changed without a reading to note: its last noted one no longer holds."""
+        self._location(location)
+        self.weighed.pop(location, None)
+
     def baseline_kg(self, location: str) -> float | None:
         """What `location`'s scale should read now: from the catalog masses of what it holds,
         or, where it holds an unidentified object (no catalog mass), the last reading noted."""

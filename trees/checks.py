@@ -46,9 +46,83 @@ def weigh_source_against_before(behaviour: TaskBehaviour):
     if scale is None or before is None:
         return None, None
     now = yield from behaviour.weigh(scale)
+    note_source_reading(behaviour, now)  # the caller tells the tracker what this reading means
     if now is None:
         return None, None
     return now, abs(before - now) <= behaviour.task.policy.back_in_source_g
+
+
+def note_source_reading(behaviour: TaskBehaviour, grams: float | None) -> None:
+    """The source scale's reading once the tree has accounted for what it did there (None:
+    the source may have changed unweighed). `reconcile_source` compares the next capture's
+    reading with it."""
+    state = behaviour.task.state
+    if state is None:
+        return
+    if grams is None:
+        state.forget_reading(behaviour.source())
+    else:
+        state.note_reading(behaviour.source(), grams / 1000.0)
+
+
+def reconcile_source(behaviour: TaskBehaviour, grams: float | None):
+    """The source scale at a capture against the reading the tree last accounted for: more
+    than `policy.back_in_source_g` lost means an object left the source unseen (a failed
+    grasp pushed it over the wall, a carried object knocked it out); more gained, one came
+    in unseen. The tracker is told as for a drop: an unidentified entry (or the one item
+    listed there whose weight matches) moves to the location whose scale changed by that
+    weight, or leaves the source for no location; a gain adds an unidentified entry, taken
+    from the location whose scale lost it. An `unseen_change` event says so. A routine."""
+    task, source = behaviour.task, behaviour.source()
+    state = task.state
+    last = state.weighed.get(source) if state is not None else None
+    note_source_reading(behaviour, grams)
+    if last is None or grams is None:
+        return
+    change_kg = grams / 1000.0 - last
+    if abs(change_kg) * 1000.0 <= task.policy.back_in_source_g:
+        return
+    yield from account_unseen_change(behaviour, change_kg)
+
+
+def account_unseen_change(behaviour: TaskBehaviour, change_kg: float):
+    """The source changed by `change_kg` that no pick, put-back or drop explains (negative:
+    lost): tell the tracker, as `reconcile_source` says, and emit an `unseen_change` event.
+    A routine."""
+    with behaviour.task.critical():  # the tracker is told all of it or none
+        yield from _account_unseen_change(behaviour, change_kg)
+
+
+def _account_unseen_change(behaviour: TaskBehaviour, change_kg: float):
+    task, source = behaviour.task, behaviour.source()
+    state, now = task.state, task.clock.now()
+    state.touch(source, now)
+    other = yield from landed_in(behaviour, -change_kg)  # the bin that gained what was lost, or lost what came
+    if change_kg < 0:
+        entry = _listed_by_weight(behaviour, source, -change_kg)
+        if state.may_hold(source, entry):
+            if other is not None:
+                state.move(entry, source, other, now)
+            else:
+                state.remove(source, entry, now)
+    else:
+        entry = _listed_by_weight(behaviour, other, change_kg) if other is not None else state.UNKNOWN
+        if other is not None and state.may_hold(other, entry):
+            state.move(entry, other, source, now)
+        else:
+            state.add(source, entry, now)
+    task.emit("unseen_change", location=source, change_g=round(change_kg * 1000.0, 1), item=entry,
+              **({"other": other} if other is not None else {}))
+
+
+def _listed_by_weight(behaviour: TaskBehaviour, location: str, kg: float) -> str:
+    """The one item `location` lists by name whose catalog weight is within
+    `policy.by_weight_kg` of `kg` (a pick task's bins list their items), else an
+    unidentified entry."""
+    task = behaviour.task
+    listed = set(task.state.contents.get(location, []))
+    near = [n for n in listed if n in task.masses and abs(task.masses[n] - kg) <= task.policy.by_weight_kg]
+    return near[0] if len(near) == 1 else task.state.UNKNOWN
 
 
 def check_source_after_release(behaviour: TaskBehaviour, where: str):

@@ -17,6 +17,7 @@ from perception.surface_colour import patch_colour
 from perception.target_prior import target_histogram, target_likelihood
 from perception.types import Bounds, CameraView, GraspProposal
 from trees.base import TaskBehaviour
+from trees.checks import reconcile_source
 from trees.motion import above
 from trees.tools import can_grasp
 
@@ -90,6 +91,8 @@ class CaptureSource(TaskBehaviour):
         self.bb.frames = frames
         scale = cell.scale_of(source)
         self.bb.source_grams_before = (yield from self.weigh(scale)) if scale is not None else None
+        if scale is not None:  # anything that left or came in since the tree last weighed it
+            yield from reconcile_source(self, self.bb.source_grams_before)
         self.feedback_message = f"{len(frames)} frames of {source}"
         return Status.SUCCESS
 

@@ -106,6 +106,7 @@ class PickWithPrimitives(TaskBehaviour):
                 elif (yield from self._two_or_more()):  # weighed before leaving the bin: back in at once
                     yield from lower_and_release(cell, np.asarray(pick.contact.xyz, dtype=float), motion)
                     outcome = Outcome(False, "double pick", None, outcome.axis, outcome.reading)
+                    yield from check_source_after_release(self, where="when a double pick was let go")
                 else:  # out of the clutter: from here on the safety layer keeps what is held clear too
                     cell.arm.hold(held_extent(outcome, place, motion))
             if outcome.reason == LEAK:

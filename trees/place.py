@@ -5,7 +5,7 @@ from py_trees.common import Status
 
 from perception.recognition import identify
 from trees.base import TaskBehaviour
-from trees.checks import landed_in, report_drop, weigh_source_against_before
+from trees.checks import account_unseen_change, landed_in, report_drop, weigh_source_against_before
 from trees.tools import carry_over, holding, lower_and_release
 
 
@@ -75,10 +75,16 @@ class PlaceInStorage(TaskBehaviour):
             with self.task.critical():
                 where = yield from self._not_there(entry, bin_name, mass, unidentified_source)
             self.feedback_message = f"{name or 'unknown'} did not stay in {bin_name}: {where}"
-        elif recognition is not None and (
+            return
+        if recognition is not None and (
                 entry == self.task.state.UNKNOWN or recognition.measured_mass is None
                 or (expected is not None and abs(gained - expected) > self.task.policy.recheck_gain_kg)):
             self._identify_by_gain(entry, bin_name, recognition, gained)
+        missing = (recognition.measured_mass - gained) if recognition is not None and recognition.measured_mass else 0.0
+        if missing * 1000.0 > self.task.policy.back_in_source_g:
+            # the source lost more than arrived here: something else left it during this pick
+            # (swept out by the carried object, or dropped from it); it is not in the source
+            yield from account_unseen_change(self, -missing)
 
     def _sure(self, recognition) -> bool:
         """A name the tracker may be told: recognized with confidence."""

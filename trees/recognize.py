@@ -6,6 +6,7 @@ from py_trees.common import Status
 
 from perception.recognition import identify
 from trees.base import TaskBehaviour
+from trees.checks import note_source_reading
 from hal.types import Pose
 from trees.motion import above, turned_about_z
 from trees.perceive import frame_to_view
@@ -50,12 +51,14 @@ class Recognize(TaskBehaviour):
         cell = self.task.cell
         distances: dict[str, float] = {}
         seen = self._look(self.bb.recognition_frames, self.bb.tcp_at_capture, distances)
-        measured = None
+        measured = now = None
         scale = cell.scale_of(self.source())
         before = self.bb.source_grams_before
         if scale is not None and before is not None:
             now = yield from self.weigh(scale)
             measured = None if now is None else (before - now) / 1000.0
+        if scale is not None:  # the source without what is held: what the next capture compares with
+            note_source_reading(self, now)
         masses = self.candidate_masses()
         unusable = measured if measured is not None and self._implausible(measured, masses) else None
         if unusable is not None:

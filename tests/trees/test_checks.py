@@ -8,7 +8,7 @@ from executive.state import StateTracker
 from hal.errors import DeviceTimeout
 from perception.types import RecognitionResult
 from trees.base import TaskBehaviour
-from trees.checks import SinglePick, StillHolding
+from trees.checks import SinglePick, StillHolding, reconcile_source
 from ticking import run_to_end
 
 
@@ -248,3 +248,60 @@ def test_a_scale_that_fails_twice_leaves_the_task_without_its_reading(cell_with_
     assert tick(weigh, task) is Status.SUCCESS
     assert weigh.grams is None
     assert [e for e, _ in events] == ["fault", "recovery", "fault", "recovery"]
+
+
+class WeighAndReconcile(TaskBehaviour):
+    """What CaptureSource does with the source scale: read it, then reconcile the tracker."""
+
+    def step(self):
+        grams = yield from self.weigh(self.task.cell.scale_of("tote"))
+        yield from reconcile_source(self, grams)
+        return Status.SUCCESS
+
+
+@pytest.fixture
+def stow_tote(scripted):
+    def make(grams_now, last_g=1000.0):
+        """A stow's tote listing three unidentified objects, last weighed at `last_g`."""
+        task, events = scripted(tote_grams=grams_now)
+        task.state = StateTracker.for_locations(task.cell.locations, {"tote": ["unknown"] * 3})
+        if last_g is not None:
+            task.state.note_reading("tote", last_g / 1000.0)
+        py_trees.blackboard.Blackboard.clear()
+        return task, events
+    return make
+
+
+def test_an_object_that_left_the_tote_unseen_leaves_the_tracker_too(stow_tote):
+    task, events = stow_tote(880.0)  # 120 g gone since the tree last accounted for the tote
+    assert tick(WeighAndReconcile(), task) is Status.SUCCESS
+    assert task.state.snapshot()["tote"] == ["unknown", "unknown"]
+    assert events == [("unseen_change", {"location": "tote", "change_g": -120.0, "item": "unknown"})]
+    assert task.state.weighed["tote"] == pytest.approx(0.88)  # the next capture compares with this
+
+
+def test_an_object_knocked_into_a_bin_unseen_is_tracked_in_the_bin_whose_scale_gained_it(stow_tote):
+    task, events = stow_tote(880.0)
+    scale_under_bin_a(task, 620.0)
+    task.state.note_reading("bin-a", 0.5)  # bin-a holds an unidentified object, weighed at 500 g
+    task.state.add("bin-a", "unknown")
+    tick(WeighAndReconcile(), task)
+    assert task.state.snapshot()["tote"] == ["unknown", "unknown"]
+    assert task.state.snapshot()["bin-a"] == ["unknown", "unknown"]
+    assert events == [("unseen_change", {"location": "tote", "change_g": -120.0, "item": "unknown",
+                                         "other": "bin-a"})]
+
+
+def test_an_object_that_came_into_the_tote_unseen_is_listed_there(stow_tote):
+    task, events = stow_tote(1150.0)
+    tick(WeighAndReconcile(), task)
+    assert task.state.snapshot()["tote"] == ["unknown"] * 4
+    assert [k for k, _ in events] == ["unseen_change"]
+
+
+@pytest.mark.parametrize("grams_now, last_g", [(985.0, 1000.0), (700.0, None)])
+def test_scale_noise_or_a_first_reading_changes_nothing(stow_tote, grams_now, last_g):
+    task, events = stow_tote(grams_now, last_g)
+    tick(WeighAndReconcile(), task)
+    assert task.state.snapshot()["tote"] == ["unknown"] * 3 and events == []
+    assert task.state.weighed["tote"] == pytest.approx(grams_now / 1000.0)

@@ -116,3 +116,15 @@ def test_a_name_the_destinations_gain_contradicts_is_decided_again_by_that_weigh
     assert dict(events)["identified"]["was"] == "cup"
     task, events, _ = placing(seen("cup", 0.9), arrives_g=210.0)  # within policy.recheck_gain_kg: kept
     assert task.state.snapshot()["bin-a"] == ["cup"] and "identified" not in kinds(events)
+
+
+def test_a_source_that_lost_more_than_arrived_had_another_object_leave_it(placing):
+    """The tote lost 550 g while the mug (350 g) was picked, and bin-a gained the mug's
+    350 g: another object (the cup, swept over the wall by the carried mug) left the tote
+    and is in no bin; the tote lists one object fewer."""
+    task, events, _ = placing(seen("mug", 0.9, measured=0.55), arrives_g=350.0,
+                              tote=("unknown", "unknown", "unknown"))
+    assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": ["mug"]}
+    assert dict(events)["unseen_change"] == {"location": "tote", "change_g": -200.0, "item": "unknown"}
+    task, events, _ = placing(seen("mug", 0.9, measured=0.36), arrives_g=350.0)  # scale noise: nothing else left
+    assert "unseen_change" not in kinds(events) and task.state.snapshot()["tote"] == ["unknown"]
