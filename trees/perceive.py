@@ -106,7 +106,7 @@ class ProposeSuction(TaskBehaviour):
     the heightmap shows (almost) nothing in the bin.
     """
 
-    READS = ("frames",)
+    READS = ("frames", "source_grams_before")
     WRITES = ("heightmap", "proposals", "source_empty")
 
     def step(self) -> Status:
@@ -119,10 +119,13 @@ class ProposeSuction(TaskBehaviour):
                                    floor_margin=FLOOR_MARGIN)  # flat objects too: a 1 cm thick one is still there
         self.bb.heightmap = heightmap
         occupied = occupied_cells(heightmap, WALL_MARGIN)
-        if occupied < settings.empty_cells:
+        weighs_empty = self._weighs_empty()
+        if occupied < settings.empty_cells or weighs_empty:
             self.bb.source_empty = True
             self.bb.proposals = []
-            self.feedback_message = f"source empty ({occupied} occupied cells)"
+            self.feedback_message = (f"source empty ({occupied} occupied cells)" if not weighs_empty else
+                                     f"source empty (its scale reads {self.bb.source_grams_before:.0f} g and "
+                                     f"the tracker lists nothing there; {occupied} occupied cells)")
             return Status.FAILURE
         proposals = []
         objects = [object_mask(view, inner) for view in views]
@@ -149,6 +152,14 @@ class ProposeSuction(TaskBehaviour):
         self.bb.proposals = proposals
         self.feedback_message = f"{len(proposals)} suction proposals, {occupied} occupied cells"
         return Status.SUCCESS  # none for the cup can still leave grasps (a thin stick); SelectProposal decides
+
+    def _weighs_empty(self) -> bool:
+        """The source scale reads no more than `policy.back_in_source_g` and the tracker lists
+        nothing there: what the cameras still see is no object (shadows and wall edges gave
+        a tote emptied of all 20 products flush-grasp proposals until three cycles passed)."""
+        grams, state = self.bb.source_grams_before, self.task.state
+        return (grams is not None and state is not None and grams <= self.task.policy.back_in_source_g
+                and not state.contents.get(self.source()))
 
     def _doubt_leaky_looks(self, view: CameraView, found: list) -> list:
         """Scale down spots that look like a surface a suction attempt leaked on (the planner remembers)."""

@@ -14,7 +14,8 @@
     attempt (sequence, memory)
     ├── choose source      (stow: the tote; pick: the bin with the most wanted items)
     ├── capture source
-    ├── propose suction    (sets source_empty when nothing is left)
+    ├── propose suction    (sets source_empty when nothing is left, to the cameras or to the
+    │                       source scale and the tracker)
     ├── propose grasps     (grasp down and flush grasps, when the cell has jaws)
     ├── prefer targets     (pick: proposals on what looks like a wanted item score higher)
     ├── select proposal    (planner: scores, gammas, suppression, alternatives)

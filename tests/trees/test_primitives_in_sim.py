@@ -120,3 +120,26 @@ def test_suction_down_seals_on_a_flat_top(cell_with):
     planner, _ = attempt_until_held(cell)
     assert (planner.history[-1].primitive, planner.history[-1].success) == ("suction-down", True)
     assert cell.suction.reading().sealed and world.held_object() == "jenga"
+
+
+@pytest.mark.parametrize("mass, tracked, empty", [(0.012, [], True), (0.012, ["unknown"], False), (0.08, [], False)])
+def test_a_source_its_scale_and_the_tracker_call_empty_is_empty_whatever_the_cameras_see(cell_with, mass, tracked,
+                                                                                         empty):
+    """What the cameras see in a tote whose scale reads no more than policy.back_in_source_g
+    (20 g) and where the tracker lists nothing is no object to pick (shadows and wall edges
+    once kept an emptied tote busy): a 12 g block is left; listed, or at 80 g, it is not."""
+    from executive.state import StateTracker
+
+    block = ObjectSpec("jenga", data_path("jenga", "jenga.urdf"), mass, (0.9, 0.5, 0.1))
+    cell, world = cell_with(block, (0.0, 0.0, 0.016), p.getQuaternionFromEuler([0, 0, 0.3]))
+    clear_task_blackboard()
+    clock = SourceClock(cell.ground_truth.sim_time)
+    task = TaskContext(cell=cell, planner=Planner(PlannerConfig(), clock), clock=clock, budget_s=600.0,
+                       started_at=clock.now())
+    task.state = StateTracker.for_locations(cell.locations, {"tote": tracked})
+    capture, propose = CaptureSource(), ProposeSuction()
+    for b in (capture, propose):
+        b.setup(task=task)
+        run_to_end(b, task)
+    assert propose.bb.source_empty is empty
+    assert (propose.status is Status.FAILURE) is empty
