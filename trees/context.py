@@ -90,7 +90,7 @@ class MotionSettings:
     default). The jaws' opening is not here: it is the gripper's stroke (`ParallelGripper.stroke`)."""
 
     MAY_BE_ZERO = ("approach_overshoot", "side_tilt_deg", "finger_floor_clearance", "flush_clearance",
-                   "grasp_width_tolerance", "grasp_min_depth")
+                   "grasp_width_tolerance")
 
     safe_z: float = SAFE_Z
     approach_distance: float = 0.08  # pre-approach stand-off along the tool axis, metres
@@ -102,7 +102,6 @@ class MotionSettings:
     leak_kpa: float = 5.0  # a failed seal with at least this vacuum is a leak (a porous surface)
     side_tilt_deg: float = 20.0  # suction side: the approach is this far below horizontal
     grasp_depth: float = 0.03  # grasp down: finger tips this far below the object's top
-    grasp_min_depth: float = 0.0  # the descent stopped with the finger tips less deep than this below it: blocked
     grasp_margin: float = 0.02  # jaws open this much wider than the proposed opening
     grasp_width_tolerance: float = 0.008  # closed wider than the proposed opening + this: two objects, let go
     finger_thickness: float = 0.012  # across the jaw: what a flush grasp slides along the wall

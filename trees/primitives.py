@@ -200,11 +200,6 @@ class GraspPrimitive:
         if not (yield from descend_to(cell, pre, motion)):
             return Outcome(False, BLOCKED, None, axis, opening, aborted=True)  # type: ignore[arg-type]
         result = yield arm.start_guarded_move(goal, motion.approach_speed)
-        if result.hit and result.pose.xyz[2] > float(proposal.position[2]) - motion.grasp_min_depth:
-            # the finger tips stopped above the top of what they were to straddle: a finger is on
-            # that object or on a taller neighbour. Closing there would squeeze a top or the air.
-            yield arm.start_move_to(pre)
-            return Outcome(False, BLOCKED, None, axis, opening, aborted=True)  # type: ignore[arg-type]
         reading = yield gripper.start_close_jaws()  # type: ignore[union-attr]
         too_wide = reading.width > float(proposal.width) + motion.grasp_width_tolerance
         if reading.object_detected and not too_wide:

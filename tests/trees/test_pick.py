@@ -188,25 +188,6 @@ def test_alternatives_a_failed_grasp_may_have_disturbed_wait_for_a_new_capture(s
     assert not task.planner.suppressed(proposals[1])
 
 
-def test_jaws_whose_descent_stops_above_the_grasps_top_do_not_close(scripted):
-    """A finger landed on something 3 cm above the top the grasp was planned for (the
-    object itself or a taller neighbour): closing there squeezes a top or the air, so the
-    grasp is given up as blocked, counted against grasp down, and the jaws never close."""
-    task, events = scripted(surface_z=lambda x, y: 0.08)
-    two_tools = type("TwoToolArm", (type(task.cell.arm),), {"_tools": lambda self: ("suction", "gripper")})
-    jaws = ClosesOnNothing()
-    task.cell = Cell({"arm": two_tools(lambda x, y: 0.08), "gripper": jaws}, task.cell.locations,
-                     task.cell.recognition)
-    task.cell.start()
-    task.planner.config = PlannerConfig(grasp_gamma_early=1.0)
-    run(SelectProposal(), task, proposals=[grasp(0.0, 0.0, 0.9)])  # its top at 5 cm
-    assert run(PickWithPrimitives(), task) is Status.FAILURE
-    assert jaws.closes == 0
-    assert [k for k, _ in events if k == "attempt"] == []
-    assert [(d["primitive"], d["reason"]) for k, d in events if k == "rejected"] == [(GRASP_DOWN, "approach blocked")]
-    assert task.planner.recent_failures(GRASP_DOWN) == 1  # it counts towards grasp down's re-weighting
-
-
 def test_flush_grasps_the_slot_check_refused_come_back_only_when_nothing_else_is_left(scripted):
     from perception.types import FLUSH_GRASP, Bounds, Heightmap
     from trees.perceive import DOUBTFUL_SCORE, ProposeGrasps
