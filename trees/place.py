@@ -80,7 +80,8 @@ class PlaceInStorage(TaskBehaviour):
                 entry == self.task.state.UNKNOWN or recognition.measured_mass is None
                 or (expected is not None and abs(gained - expected) > self.task.policy.recheck_gain_kg)):
             self._identify_by_gain(entry, bin_name, recognition, gained)
-        missing = (recognition.measured_mass - gained) if recognition is not None and recognition.measured_mass else 0.0
+        lost = recognition.measured_mass if recognition is not None else None  # what the source lost in this pick
+        missing = 0.0 if lost is None else lost - gained
         if missing * 1000.0 > self.task.policy.back_in_source_g:
             # the source lost more than arrived here: something else left it during this pick
             # (swept out by the carried object, or dropped from it); it is not in the source

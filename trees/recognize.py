@@ -57,12 +57,12 @@ class Recognize(TaskBehaviour):
         if scale is not None and before is not None:
             now = yield from self.weigh(scale)
             measured = None if now is None else (before - now) / 1000.0
-        if scale is not None:  # the source without what is held: what the next capture compares with
-            note_source_reading(self, now)
         masses = self.candidate_masses()
         unusable = measured if measured is not None and self._implausible(measured, masses) else None
         if unusable is not None:
             measured = None
+        if scale is not None:  # the source without what is held: what the next capture compares with
+            note_source_reading(self, now if unusable is None else None)  # (not while it still rests there)
         if not seen and measured is None:
             self.feedback_message = "object not visible and no scale"
             return Status.FAILURE
