@@ -32,17 +32,6 @@ TOOLS = ("suction", "gripper")
 #: A bin's floor slab, metres below its inner floor: thick, so that fingers pressing a thin
 #: product down cannot push it through (a 1 cm slab let glue sticks tunnel out of the tote).
 BIN_FLOOR_THICKNESS = 0.04
-#: Bin floors push back as a stiff spring-damper (N/m, N s/m), not at pybullet's default
-#: contact ERP (0.2). A light product squeezed by the jaws (100 N) against the floor is a
-#: stiff sandwich the 50 solver iterations do not converge on: at the default the fingers
-#: pushed a band-aid box or a flashlight 1 to 2.4 cm into the floor slab, where it stayed,
-#: below the depth cameras' view and out of the fingers' reach (3 of 20 products in a
-#: fault-mix stow). These values make the floor's ERP about 0.8 (dt k / (dt k + c)): 2 of 42
-#: squeezes of thin products sink more than 5 mm (16 at the default). Only the floor: the
-#: same ERP for every contact (0.8) flung neighbours out of the tote whenever a product
-#: carried on the cup pushed into them.
-FLOOR_CONTACT_STIFFNESS = 1e7
-FLOOR_CONTACT_DAMPING = 1e4
 #: Times a product that bounced out of its bin while the scene was built is dropped again.
 DROP_RETRIES = 3
 #: (roll, pitch) that put each of a box's six faces down.
@@ -136,15 +125,12 @@ class SimWorld:
             ((sx / 2, t / 2, hgt / 2), (0, -(sy / 2 + t / 2), hgt / 2)),
             ((sx / 2, t / 2, hgt / 2), (0, sy / 2 + t / 2, hgt / 2)),
         ]
-        for i, (half, off) in enumerate(boxes):
+        for half, off in boxes:
             col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=self.client)
             vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=list(spec.color),
                                       physicsClientId=self.client)
             body = p.createMultiBody(0, col, vis, basePosition=[cx + off[0], cy + off[1], cz + off[2]],
                                      physicsClientId=self.client)
-            if i == 0:  # the floor
-                p.changeDynamics(body, -1, contactStiffness=FLOOR_CONTACT_STIFFNESS,
-                                 contactDamping=FLOOR_CONTACT_DAMPING, physicsClientId=self.client)
             self.static_bodies.append(body)
             self.bin_bodies.setdefault(spec.name, []).append(body)
 

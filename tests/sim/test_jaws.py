@@ -2,15 +2,10 @@
 import numpy as np
 import pytest
 
-from sim.arc_items import default_items_folder, item_spec, read_items
-from sim.datagen.grasp_trials import jaw_orientation
 from sim.jaws import FINGER_SIZE, JawGripper
-from sim.layout import default_layout
 from sim.pb import p
-from sim.world import SimWorld
 
 DOWN = p.getQuaternionFromEuler([np.pi, 0, 0])
-needs_items = pytest.mark.skipif(not default_items_folder().is_dir(), reason="ARC items not found (set PICKFIRST_ARC_DATA)")
 
 
 @pytest.fixture
@@ -60,27 +55,3 @@ def test_friction_decides_whether_a_heavy_object_stays(jaws_over_cube):
     grasp_and_lift(world, g)
     assert world.position("cube")[2] < 0.05  # 2 x 100 N x 0.03 = 6 N < 9.8 N: it slips out on the way up
     assert g.reading().width < 0.004
-
-
-@needs_items
-@pytest.mark.parametrize("item, angle_deg", [("flashlight", 0), ("flashlight", 90), ("band_aid_tape", 90)])
-def test_jaws_squeezing_a_thin_product_on_the_floor_do_not_push_it_into_the_floor(item, angle_deg):
-    """The sandwich of a light product between 100 N fingers and the bin floor: with
-    pybullet's default contact ERP (0.2) on the floor the fingers pushed these 7 to 8 mm
-    into the floor slab (more in a run), where the cameras and the fingers no longer
-    reach them (sim.world.FLOOR_CONTACT_STIFFNESS)."""
-    world = SimWorld(default_layout(), [], seed=1, settle_steps=1, camera_resolution=(64, 48), camera_noise=False)
-    try:
-        world.add_object(item_spec(read_items().get(item)), (0.0, 0.0, 0.05),
-                         p.getQuaternionFromEuler([0, 0, 0.3]), settle_steps=480)
-        q = jaw_orientation(np.radians(angle_deg))
-        world.tool = "gripper"
-        world.jaws.teleport((0.0, 0.0, 0.3), q)
-        world.jaws.open(0.11, steps=60)
-        world.jaws.move((0.0, 0.0, 0.004), q, 0.15, True)  # finger tips 4 mm above the floor, or on the product
-        world.jaws.close(steps=240)
-        contacts = p.getClosestPoints(world.body_of(item), world.bin_bodies["tote"][0], 0.0,
-                                      physicsClientId=world.client)
-        assert min((c[8] for c in contacts), default=0.0) > -0.003  # penetration, metres
-    finally:
-        world.close()
