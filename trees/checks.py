@@ -121,8 +121,7 @@ def _listed_by_weight(behaviour: TaskBehaviour, location: str, kg: float) -> str
     unidentified entry."""
     task = behaviour.task
     listed = set(task.state.contents.get(location, []))
-    near = [n for n in listed if n in task.masses and abs(task.masses[n] - kg) <= task.policy.by_weight_kg]
-    return near[0] if len(near) == 1 else task.state.UNKNOWN
+    return _by_weight(behaviour, kg, {n: m for n, m in task.masses.items() if n in listed}) or task.state.UNKNOWN
 
 
 def check_source_after_release(behaviour: TaskBehaviour, where: str):
@@ -201,11 +200,12 @@ def landed_in(behaviour: TaskBehaviour, mass: float):
     return None
 
 
-def _by_weight(behaviour: TaskBehaviour, lost_kg: float) -> str | None:
+def _by_weight(behaviour: TaskBehaviour, lost_kg: float, masses: dict[str, float] | None = None) -> str | None:
     """Which item the source is missing, if its weight says so unambiguously: the one
-    candidate within `policy.by_weight_kg` of what the source lost."""
-    near = [n for n, m in behaviour.candidate_masses().items()
-            if abs(m - lost_kg) <= behaviour.task.policy.by_weight_kg]
+    candidate (of `masses`, default the source's candidates) within `policy.by_weight_kg`
+    of what the source lost."""
+    masses = behaviour.candidate_masses() if masses is None else masses
+    near = [n for n, m in masses.items() if abs(m - lost_kg) <= behaviour.task.policy.by_weight_kg]
     return near[0] if len(near) == 1 else None
 
 
