@@ -23,6 +23,17 @@ from sim.pb import p, run_to_end
 
 FINGER_SIZE = (0.06, 0.012, 0.036)  # 6 cm along the jaw, 1.2 cm thick, 3.6 cm tall (the baseline plans for 3.6 cm of room beside an object)
 PALM_SIZE = (0.06, 0.134, 0.02)  # no wider than the fingers fully open: a finger can slide along a wall
+#: A stroke is over when the fingers have been still this many steps: a real gripper reports
+#: its motion done when the fingers stop (at the commanded width, or on an object), not
+#: after a fixed time; 58 strokes of the seed-7 demo stopped after 78 steps on average.
+STILL_STEPS = 6
+#: Stopped on an object, the fingers squeeze this many steps more before the stroke ends
+#: (0.1 s: the contact settles before anything moves the jaws).
+SQUEEZE_STEPS = 24
+#: Speed, m/s, below which the finger gap (or the palm) counts as still.
+STILL_SPEED = 1e-3
+#: A palm this close to its commanded position, metres, has arrived.
+CAUGHT_UP_M = 5e-4
 
 
 @dataclass(frozen=True)
@@ -91,17 +102,19 @@ class JawGripper:
         return float(sum(offsets) - FINGER_SIZE[1])
 
     def open(self, width: float | None = None, steps: int = 240) -> JawReading:
+        """Open to `width` (fully: None); the stroke ends when the fingers stop, after at most `steps`."""
         return run_to_end(self.open_steps(width, steps))
 
     def close(self, steps: int = 240) -> JawReading:
-        """Close with the finger force until the fingers stop; detected when they stop on something."""
+        """Close with the finger force until the fingers stop (at most `steps`); detected when
+        they stop on something, which they then squeeze `SQUEEZE_STEPS` more."""
         return run_to_end(self.close_steps(steps))
 
     def open_steps(self, width: float | None = None, steps: int = 240):
         """`open` as a step routine (yields after each physics step)."""
         self.closing = False
         self._command_fingers(self.max_width if width is None else width)
-        yield from self.settle_steps(steps)
+        yield from self.stroke_steps(steps)
         return (yield from self.reading_steps())
 
     def close_steps(self, steps: int = 240):
@@ -109,8 +122,26 @@ class JawGripper:
         whatever they have reached (what is between them stays held)."""
         self.closing = True
         self._command_fingers(0.0)
-        yield from self.settle_steps(steps)
+        yield from self.stroke_steps(steps)
+        if self.width() > self.closed_below:
+            yield from self.settle_steps(SQUEEZE_STEPS)
         return (yield from self.reading_steps())
+
+    def stroke_steps(self, max_steps: int):
+        """Step until the fingers have been still for `STILL_STEPS` steps, at most `max_steps`."""
+        still = 0
+        for _ in range(max_steps):
+            yield from self.settle_steps(1)
+            still = still + 1 if self._fingers_still() else 0
+            if still >= STILL_STEPS:
+                return
+
+    def _fingers_still(self) -> bool:
+        """The gap between the fingers has stopped changing. The two fingers are driven
+        apart, not coupled as a real gripper's are: squeezing an object they may slide
+        together across the palm, a drift the gripper's gap reading does not see."""
+        v0, v1 = (p.getJointState(self.body, j, physicsClientId=self.client)[1] for j in (0, 1))
+        return abs(v0 + v1) < STILL_SPEED
 
     def reading(self, max_steps: int = 240) -> JawReading:
         """The finger gap once the fingers have stopped, as a real gripper reports object
@@ -121,8 +152,7 @@ class JawGripper:
     def reading_steps(self, max_steps: int = 240):
         """`reading` as a step routine: it waits (up to `max_steps`) for the fingers to stop."""
         for _ in range(max_steps):
-            speeds = [abs(p.getJointState(self.body, j, physicsClientId=self.client)[1]) for j in (0, 1)]
-            if max(speeds) < 1e-3:
+            if self._fingers_still():
                 break
             yield from self.settle_steps(1)
         w = self.width()
@@ -182,8 +212,18 @@ class JawGripper:
                 return True, float(np.linalg.norm(prev - start))
             prev = target
         self.orientation = goal_q
-        yield from self.settle_steps(30)  # let the palm catch up with its constraint
+        yield from self.catch_up_steps(30)
         return False, dist
+
+    def catch_up_steps(self, max_steps: int):
+        """Let the palm catch up with its constraint: until it is within `CAUGHT_UP_M` of
+        the commanded position and still (`STILL_SPEED`), at most `max_steps` steps."""
+        for _ in range(max_steps):
+            yield from self.settle_steps(1)
+            where = np.asarray(p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)[0])
+            speed = np.asarray(p.getBaseVelocity(self.body, physicsClientId=self.client)[0])
+            if np.linalg.norm(where - self.position) < CAUGHT_UP_M and np.linalg.norm(speed) < STILL_SPEED:
+                return
 
     def _in_contact(self, carried: frozenset[int]) -> bool:
         """Anything touching the jaws, or what they carry, that is not part of the grasp."""

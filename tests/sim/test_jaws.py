@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from sim.jaws import FINGER_SIZE, JawGripper
+from sim.motion_profile import fractions
 from sim.pb import p
 
 DOWN = p.getQuaternionFromEuler([np.pi, 0, 0])
@@ -55,3 +56,31 @@ def test_friction_decides_whether_a_heavy_object_stays(jaws_over_cube):
     grasp_and_lift(world, g)
     assert world.position("cube")[2] < 0.05  # 2 x 100 N x 0.03 = 6 N < 9.8 N: it slips out on the way up
     assert g.reading().width < 0.004
+
+
+def test_a_stroke_ends_when_the_fingers_stop_not_after_its_longest_time(jaws_over_cube):
+    # a real gripper reports its motion done when the fingers stop; 240 steps is only the cap
+    world, g = jaws_over_cube()
+    before = g.steps
+    g.close()  # on nothing: 11 cm at 2 x 0.2 m/s is about 0.3 s (66 steps)
+    closing = g.steps - before
+    before = g.steps
+    g.open()
+    opening = g.steps - before
+    assert 50 < closing < 120 and 50 < opening < 120
+    g.move((0.0, 0.0, 0.035), DOWN, 0.3, False)
+    before = g.steps
+    closed = g.close()  # on the cube: stops after 3 cm, then squeezes 0.1 s more
+    assert closed.object_detected and g.steps - before < closing + 24
+
+
+def test_a_move_ends_once_the_palm_has_caught_up_with_its_target(jaws_over_cube):
+    world, g = jaws_over_cube()
+    goal = (0.1, 0.05, 0.3)
+    profile = len(list(fractions(float(np.linalg.norm(np.subtract(goal, g.position))), 0.0, 0.3, g.time_step,
+                                 None, smooth=True)))
+    before = g.steps
+    g.move(goal, DOWN, 0.3, False)
+    where = p.getBasePositionAndOrientation(g.body, physicsClientId=world.client)[0]
+    assert np.linalg.norm(np.subtract(where, goal)) < 1e-3
+    assert g.steps - before < profile + 30  # 30 steps is the most it waits to catch up
