@@ -6,7 +6,8 @@
     │   └── recover device             close + configure + activate with backoff;
     │                                  after the arm, the cup or the jaws, the arm goes
     │                                  home, and whatever the tool still holds is put
-    │                                  back into the source bin. A protective stop
+    │                                  back into the source bin (a tool that holds
+    │                                  nothing lets go before it rises). A protective stop
     │                                  (a collision, an e-stop) latches first: the cell
     │                                  holds until an operator acknowledges it
     └── motion refused (sequence)
@@ -29,7 +30,7 @@ from hal.interfaces import Arm, LifecycleState, ParallelGripper, SuctionCup
 from trees.base import TaskBehaviour
 from trees.checks import put_back_and_check
 from trees.motion import above
-from trees.tools import holding
+from trees.tools import holding, stop_holding
 
 BACKOFF_S = (0.05, 0.2, 0.8)  # waits before each reconnect attempt
 LATCH_POLL_S = 0.5  # while latched, how often the tree looks for the acknowledgement
@@ -114,6 +115,11 @@ class RecoverDevice(TaskBehaviour):
 
     def _home_and_put_back(self, arm: Arm):
         cell, motion = self.task.cell, self.task.motion
+        if not holding(cell):
+            # as a failed grasp does: let go where the tool is before it rises, so what the
+            # fingers caught without the gripper seeing it stays there (a jaw timeout had
+            # pinched a sponge that the reading missed, and the arm carried it home and out)
+            yield from stop_holding(cell)
         yield arm.start_move_to(above(arm.pose().xyz, motion.safe_z))
         if holding(cell):  # still holding: back where it came from, then start over
             reason = f"{self.read('fault').device} fault"

@@ -152,3 +152,25 @@ def test_an_object_put_back_after_a_fault_that_the_source_scale_misses_is_a_drop
         assert task.state.snapshot()["tote"] == ["unknown"]
     else:
         assert drops == [] and task.state.snapshot()["tote"] == ["unknown", "unknown"]
+
+
+class DescendInTote(TaskBehaviour):
+    def step(self):
+        self.task.cell.arm.move_to(Pose((0.1, 0.0, 0.05), (1.0, 0.0, 0.0, 0.0)))
+        return Status.SUCCESS
+
+
+def test_a_tool_that_holds_nothing_after_a_fault_lets_go_before_it_rises(scripted):
+    # what the fingers or the cup caught without the device seeing it stays in the bin
+    task, events = scripted()
+    arm, suction = task.cell.arm, task.cell.suction
+    suction.on()  # no seal here
+    heights = []
+    record = suction._set
+    suction._set = lambda on: (heights.append((on, arm.at.position[2])), record(on))[1]
+    inject(arm, FaultSpec("arm", "move_to", "fault", at=(1,)))  # faults with the cup down in the tote
+    root = py_trees.composites.Selector("root", memory=True, children=[DescendInTote("down"), create_recovery_tree()])
+    assert tick(root, task) is Status.SUCCESS
+    assert heights and heights[0] == (False, 0.05)  # off where the cup was, before any rise
+    assert [k for k, _ in events] == ["fault", "recovery"]  # nothing held: nothing put back
+    assert arm.at.position == (0.6, 0.0, 0.55)
