@@ -96,12 +96,17 @@ class SimWorld:
         self._textures: dict[str, int] = {}  # image path -> pybullet texture id
         # `fill` drops the objects, in order, that many into each named bin; else all into `source`
         start = 0
+        groups = []
         for bin_name, count in (fill or {source: len(objects)}).items():
-            self._spawn(objects[start:start + count], layout.bin(bin_name), 0)
+            groups.append((objects[start:start + count], layout.bin(bin_name)))
+            self._spawn(*groups[-1], 0)
             start += count
         if start != len(objects):
             raise ValueError(f"fill places {start} objects but {len(objects)} were given")
         self.step(settle_steps)
+        for specs, bin_spec in groups:  # a product left perched on the pile may slide out while it settles
+            if any(s.texture is not None for s in specs):
+                self._drop_again_what_is_outside(specs, bin_spec)
         #: What the product catalog lists (the sim backend sets the whole item set here).
         self.catalog: list[ObjectSpec] = list(objects)
 
@@ -171,6 +176,13 @@ class SimWorld:
                 p.resetBasePositionAndOrientation(body, (x, y, self._pile_top(bin_spec) + 0.15), orn,
                                                   physicsClientId=self.client)
             self.step(90)
+        self._drop_again_what_is_outside(specs, bin_spec)
+
+    def _drop_again_what_is_outside(self, specs: list[ObjectSpec], bin_spec: BinSpec) -> None:
+        """Drop each of `specs` that is not in the bin again nearer its middle, up to
+        `DROP_RETRIES` times."""
+        cx, cy, cz = bin_spec.center
+        sx, sy = bin_spec.size
         for _ in range(DROP_RETRIES):
             inside = set(self.contents(bin_spec.name))
             outside = [n for n, o in self.objects.items() if o.spec in specs and n not in inside]

@@ -155,6 +155,19 @@ def test_ten_items_settle_inside_the_tote_in_seconds():
         world.close()
 
 
+@needs_items
+def test_twenty_items_all_start_inside_the_tote_also_one_that_slid_off_the_pile_as_it_settled():
+    # seed 9101: the tissue box and the index cards, perched on the pile, slid over the wall
+    # while the scene settled, after every product had been checked in
+    items = read_items()
+    specs = arc_object_set(items, 9101, 20)
+    world = SimWorld(default_layout(), specs, seed=9101)
+    try:
+        assert sorted(world.contents("tote")) == sorted(s.name for s in specs)
+    finally:
+        world.close()
+
+
 def test_packaged_goods_collide_as_one_hull_and_irregular_items_as_a_decomposition(item_copy, tmp_path):
     items = read_items(item_copy)
 
