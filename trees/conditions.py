@@ -7,15 +7,26 @@ from trees.base import TaskBehaviour
 
 
 class SourceEmpty(TaskBehaviour):
-    """SUCCESS once perception has found the source bin empty."""
+    """SUCCESS once perception has found the source bin empty. Where its scale or the
+    tracker still says something is there (a clear glass, a flat pack the depth misses),
+    the message says so: the task ends with what the cameras cannot see named, not with
+    the source called empty."""
 
-    READS = ("source_empty",)
+    READS = ("source_empty", "source_grams_before")
 
     def step(self) -> Status:
         if self.read("source_empty", False):
-            self.feedback_message = "source is empty"
+            self.feedback_message = "source is empty" + self._unseen()
             return Status.SUCCESS
         return Status.FAILURE
+
+    def _unseen(self) -> str:
+        grams, state = self.read("source_grams_before", None), self.task.state
+        listed = len(state.contents.get(self.source(), [])) if state is not None else 0
+        heavy = grams is not None and grams > self.task.policy.back_in_source_g
+        said = ([f"its scale reads {grams:.0f} g"] if heavy else []) + \
+            ([f"the tracker lists {listed} there"] if listed else [])
+        return " to the cameras, but " + " and ".join(said) if said else ""
 
 
 class GoalReached(TaskBehaviour):

@@ -9,6 +9,7 @@ from hal.errors import DeviceTimeout
 from perception.types import RecognitionResult
 from trees.base import TaskBehaviour
 from trees.checks import SinglePick, StillHolding, reconcile_source
+from trees.conditions import SourceEmpty
 from ticking import run_to_end
 
 
@@ -305,3 +306,18 @@ def test_scale_noise_or_a_first_reading_changes_nothing(stow_tote, grams_now, la
     tick(WeighAndReconcile(), task)
     assert task.state.snapshot()["tote"] == ["unknown"] * 3 and events == []
     assert task.state.weighed["tote"] == pytest.approx(grams_now / 1000.0)
+
+
+@pytest.mark.parametrize("grams_now, listed, says", [
+    (168.0, 2, "source is empty to the cameras, but its scale reads 168 g and the tracker lists 2 there"),
+    (3.0, 0, "source is empty"),
+    (3.0, 1, "source is empty to the cameras, but the tracker lists 1 there"),
+])
+def test_a_source_the_cameras_call_empty_says_what_its_scale_and_the_tracker_still_hold(scripted, grams_now,
+                                                                                       listed, says):
+    task, _ = scripted(tote_grams=grams_now)
+    task.state = StateTracker.for_locations(task.cell.locations, {"tote": ["unknown"] * listed})
+    py_trees.blackboard.Blackboard.clear()
+    write(source_empty=True, source_grams_before=grams_now)
+    check = SourceEmpty("source empty?")
+    assert tick(check, task) is Status.SUCCESS and check.feedback_message == says
