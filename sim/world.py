@@ -98,8 +98,9 @@ class SimWorld:
         start = 0
         groups = []
         for bin_name, count in (fill or {source: len(objects)}).items():
-            groups.append((objects[start:start + count], layout.bin(bin_name)))
-            self._spawn(*groups[-1], 0)
+            specs, bin_spec = objects[start:start + count], layout.bin(bin_name)
+            self._spawn(specs, bin_spec, 0)
+            groups.append((specs, bin_spec))
             start += count
         if start != len(objects):
             raise ValueError(f"fill places {start} objects but {len(objects)} were given")

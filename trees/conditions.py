@@ -24,8 +24,11 @@ class SourceEmpty(TaskBehaviour):
         grams, state = self.read("source_grams_before", None), self.task.state
         listed = len(state.contents.get(self.source(), [])) if state is not None else 0
         heavy = grams is not None and grams > self.task.policy.back_in_source_g
-        said = ([f"its scale reads {grams:.0f} g"] if heavy else []) + \
-            ([f"the tracker lists {listed} there"] if listed else [])
+        said = []
+        if heavy:
+            said.append(f"its scale reads {grams:.0f} g")
+        if listed:
+            said.append(f"the tracker lists {listed} there")
         return " to the cameras, but " + " and ".join(said) if said else ""
 
 
