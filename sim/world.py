@@ -38,6 +38,12 @@ DROP_RETRIES = 3
 _LYING_FACES = ((0.0, 0.0), (np.pi, 0.0), (np.pi / 2, 0.0), (-np.pi / 2, 0.0), (0.0, np.pi / 2), (0.0, -np.pi / 2))
 
 
+def _products(specs: list[ObjectSpec]) -> bool:
+    """Textured products (the ARC items) are dropped lying, one by one, and dropped again
+    when they end outside their bin; blobs are scattered and left where they settle."""
+    return any(s.texture is not None for s in specs)
+
+
 def apply_look(client: int, body: int, spec: ObjectSpec, textures: dict[str, int]) -> None:
     """Show the object as it looks: its texture (ARC items) or its flat colour (blobs).
 
@@ -106,7 +112,7 @@ class SimWorld:
             raise ValueError(f"fill places {start} objects but {len(objects)} were given")
         self.step(settle_steps)
         for specs, bin_spec in groups:  # a product left perched on the pile may slide out while it settles
-            if any(s.texture is not None for s in specs):
+            if _products(specs):
                 self._drop_again_what_is_outside(specs, bin_spec)
         #: What the product catalog lists (the sim backend sets the whole item set here).
         self.catalog: list[ObjectSpec] = list(objects)
@@ -141,7 +147,7 @@ class SimWorld:
             self.bin_bodies.setdefault(spec.name, []).append(body)
 
     def _spawn(self, specs: list[ObjectSpec], bin_spec: BinSpec, settle_steps: int) -> None:
-        if any(s.texture is not None for s in specs):
+        if _products(specs):
             self._drop_lying(specs, bin_spec)
             return
         cx, cy, cz = bin_spec.center
