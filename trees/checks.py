@@ -124,6 +124,20 @@ def _listed_by_weight(behaviour: TaskBehaviour, location: str, kg: float) -> str
     return _by_weight(behaviour, kg, {n: m for n, m in task.masses.items() if n in listed}) or task.state.UNKNOWN
 
 
+def still_in_source(behaviour: TaskBehaviour, grams: float | None) -> list[str]:
+    """What says the source still holds something, in words: its scale reading `grams`
+    more than `policy.back_in_source_g`, the tracker listing entries there. Empty when
+    neither does, or neither is known."""
+    state = behaviour.task.state
+    listed = len(state.contents.get(behaviour.source(), [])) if state is not None else 0
+    said = []
+    if grams is not None and grams > behaviour.task.policy.back_in_source_g:
+        said.append(f"its scale reads {grams:.0f} g")
+    if listed:
+        said.append(f"the tracker lists {listed} there")
+    return said
+
+
 def check_source_after_release(behaviour: TaskBehaviour, where: str):
     """After an object was let go over the source, or slipped from the tool above it: the
     source scale should be back at its reading before the pick. When it is not (the object

@@ -4,6 +4,7 @@ from __future__ import annotations
 from py_trees.common import Status
 
 from trees.base import TaskBehaviour
+from trees.checks import still_in_source
 
 
 class SourceEmpty(TaskBehaviour):
@@ -21,14 +22,7 @@ class SourceEmpty(TaskBehaviour):
         return Status.FAILURE
 
     def _unseen(self) -> str:
-        grams, state = self.read("source_grams_before", None), self.task.state
-        listed = len(state.contents.get(self.source(), [])) if state is not None else 0
-        heavy = grams is not None and grams > self.task.policy.back_in_source_g
-        said = []
-        if heavy:
-            said.append(f"its scale reads {grams:.0f} g")
-        if listed:
-            said.append(f"the tracker lists {listed} there")
+        said = still_in_source(self, self.read("source_grams_before", None))
         return " to the cameras, but " + " and ".join(said) if said else ""
 
 

@@ -17,7 +17,7 @@ from perception.surface_colour import patch_colour
 from perception.target_prior import target_histogram, target_likelihood
 from perception.types import Bounds, CameraView, GraspProposal
 from trees.base import TaskBehaviour
-from trees.checks import reconcile_source
+from trees.checks import reconcile_source, still_in_source
 from trees.motion import above
 from trees.tools import can_grasp
 
@@ -157,9 +157,8 @@ class ProposeSuction(TaskBehaviour):
         """The source scale reads no more than `policy.back_in_source_g` and the tracker lists
         nothing there: what the cameras still see is no object (shadows and wall edges gave
         a tote emptied of all 20 products flush-grasp proposals until three cycles passed)."""
-        grams, state = self.bb.source_grams_before, self.task.state
-        return (grams is not None and state is not None and grams <= self.task.policy.back_in_source_g
-                and not state.contents.get(self.source()))
+        grams = self.bb.source_grams_before
+        return grams is not None and self.task.state is not None and not still_in_source(self, grams)
 
     def _doubt_leaky_looks(self, view: CameraView, found: list) -> list:
         """Scale down spots that look like a surface a suction attempt leaked on (the planner remembers)."""
