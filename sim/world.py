@@ -32,6 +32,12 @@ TOOLS = ("suction", "gripper")
 #: A bin's floor slab, metres below its inner floor: thick, so that fingers pressing a thin
 #: product down cannot push it through (a 1 cm slab let glue sticks tunnel out of the tote).
 BIN_FLOOR_THICKNESS = 0.04
+#: Contact stiffness of every object, N/m (critically damped for its mass): a product gives
+#: as packaging and finger pads do, a millimetre under the fingers' 100 N. With pybullet's
+#: default rigid contacts (ERP 0.2) the solver could not hold an object squeezed between
+#: the closing fingers and the floor: light thin products (flashlight, band-aid box) sank 1
+#: to 2 cm into the slab, where neither the cameras nor the fingers reach them.
+OBJECT_CONTACT_STIFFNESS = 1e5
 #: Times a product that bounced out of its bin while the scene was built is dropped again.
 DROP_RETRIES = 3
 #: (roll, pitch) that put each of a box's six faces down.
@@ -230,7 +236,9 @@ class SimWorld:
             raise ValueError(f"the scene already has an object named {spec.name!r}")
         body = p.loadURDF(spec.urdf, list(position), list(orientation), globalScaling=spec.scale,
                           physicsClientId=self.client)
-        p.changeDynamics(body, -1, mass=spec.mass, lateralFriction=spec.friction, physicsClientId=self.client)
+        p.changeDynamics(body, -1, mass=spec.mass, lateralFriction=spec.friction,
+                         contactStiffness=OBJECT_CONTACT_STIFFNESS,
+                         contactDamping=2.0 * np.sqrt(OBJECT_CONTACT_STIFFNESS * spec.mass), physicsClientId=self.client)
         apply_look(self.client, body, spec, self._textures)
         self.objects[spec.name] = SimObject(spec, body)
         self.step(settle_steps)

@@ -84,3 +84,31 @@ def test_a_move_ends_once_the_palm_has_caught_up_with_its_target(jaws_over_cube)
     where = p.getBasePositionAndOrientation(g.body, physicsClientId=world.client)[0]
     assert np.linalg.norm(np.subtract(where, goal)) < 1e-3
     assert g.steps - before < profile + 30  # 30 steps is the most it waits to catch up
+
+
+@pytest.mark.parametrize("seed", [100, 101, 102])
+def test_a_thin_product_squeezed_on_the_floor_does_not_sink_into_it(seed):
+    """Closing on the flashlight lying in the tote: with pybullet's rigid contacts it went 6
+    to 19 mm into the floor slab under the 100 N fingers (out of the cameras' view and the
+    fingers' reach once let go); products now give as packaging does (a few mm at most)."""
+    from sim.arc_items import item_spec, read_items
+    from sim.layout import default_layout
+    from sim.world import SimWorld
+    from trees.primitives import jaw_orientation
+
+    world = SimWorld(default_layout(), [item_spec(read_items().get("flashlight"))], seed=seed, settle_steps=240)
+    try:
+        body = world.body_of("flashlight")
+        lo, hi = p.getAABB(body, physicsClientId=world.client)
+        across_x = hi[0] - lo[0] < hi[1] - lo[1]
+        centre = ((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2)
+        q = jaw_orientation(0.0 if across_x else np.pi / 2)
+        jaws = world.jaws
+        jaws.teleport((*centre, hi[2] + 0.1), q)
+        jaws.open(min(hi[0] - lo[0], hi[1] - lo[1]) + 0.02)
+        jaws.move((*centre, max(0.004, hi[2] - 0.03)), q, 0.15, True)
+        assert jaws.close().object_detected
+        lowest = min(c[5][2] for c in p.getContactPoints(bodyA=body, physicsClientId=world.client))
+        assert lowest > -0.005  # the tote's floor is at z = 0
+    finally:
+        world.close()
