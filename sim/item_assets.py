@@ -12,8 +12,13 @@ is rebuilt identically on any machine, and whenever the item's files change):
 2. Items never scanned: a proxy box, or an upright cylinder for round items
    (`sim.arc_items.CYLINDER_PROXIES`), of the item's dimensions, its product photo on
    every face.
-3. Collision shape: pybullet's V-HACD convex decomposition of the visual mesh (proxies
+3. Collision shape: pybullet's V-HACD convex decomposition of the scan (packaged goods,
+   `CONVEX_TYPES`: the scan itself, which pybullet collides as its convex hull; proxies
    are convex already and collide as their own hull).
+4. Winding: pybullet's renderer culls faces seen from behind, and many scans are wound
+   inwards, wholly or in patches: from above, the cameras saw through the flashlight's
+   or the band-aid box's top to the inside of its bottom, a flat patch at the floor that
+   got no grasp. The visual mesh's faces are turned outwards (`sim.meshes.outward`).
 
 The cache lives in `$PICKFIRST_CACHE`, else `$XDG_CACHE_HOME/pickfirst`, else
 `~/.cache/pickfirst`, in a folder named by `PREP_VERSION` and a hash of the item's
@@ -42,13 +47,14 @@ from sim.meshes import (
     decimate,
     dominant_colour,
     read_obj,
+    outward,
     transformed,
     write_obj,
 )
 from sim.pb import p
 
 #: Bump when what `prepare` writes changes: old caches are then ignored.
-PREP_VERSION = 6
+PREP_VERSION = 7
 #: Faces kept of a scanned mesh (the scans have 1,500 to 24,000).
 MAX_FACES = 2500
 #: Side of each material's tile in the texture atlas, pixels (the scans' frames are 640x480).
@@ -135,20 +141,25 @@ def _prepared(folder: Path) -> PreparedItem:
 def _build(item: ItemInfo, out: Path) -> None:
     files = _prepared(out)
     if item.mesh:
-        mesh, texture = _scanned_visual(item)
+        scan = _scanned_mesh(item)
+        if item.type not in CONVEX_TYPES:
+            shell = str(out / "scan.obj")
+            write_obj(scan, shell)
+            _convex_decomposition(shell, files.collision, str(out / "vhacd.log"))
+        else:  # one mesh: pybullet collides a moving body with its convex hull
+            write_obj(scan, files.collision)
+        mesh, texture = _baked(item, outward(scan))
     else:
         mesh, texture = _proxy_visual(item)
+        write_obj(mesh, files.collision)
     cv2.imwrite(files.texture, cv2.cvtColor(texture, cv2.COLOR_RGB2BGR))
     write_obj(mesh, files.visual, "texture.png")
-    if item.mesh and item.type not in CONVEX_TYPES:
-        _convex_decomposition(files.visual, files.collision, str(out / "vhacd.log"))
-    else:  # one mesh: pybullet collides a moving body with its convex hull
-        write_obj(mesh, files.collision)
     Path(files.urdf).write_text(urdf_text(item.name, item.weight, "visual.obj",
                                           "collision.obj"))
 
 
-def _scanned_visual(item: ItemInfo):
+def _scanned_mesh(item: ItemInfo):
+    """The scan, scaled to the item's size, centred and decimated."""
     try:
         mesh = read_obj(item.mesh)  # type: ignore[arg-type]
     except MeshError as exc:
@@ -157,14 +168,17 @@ def _scanned_visual(item: ItemInfo):
     lo, hi = np.percentile(used, 1, axis=0), np.percentile(used, 99, axis=0)
     scale = max(item.dimensions) / float(np.max(hi - lo))
     mesh = transformed(mesh, scale, -(lo + hi) / 2)
-    mesh = decimate(mesh, MAX_FACES)
+    return decimate(mesh, MAX_FACES)
+
+
+def _baked(item: ItemInfo, mesh):
+    """The mesh with its textures in one atlas; faces no camera saw in the product's colour."""
     photo = cv2.imread(item.photo, cv2.IMREAD_COLOR)
     fallback = dominant_colour(cv2.cvtColor(photo, cv2.COLOR_BGR2RGB)) if photo is not None else (128, 128, 128)
     try:
-        mesh, atlas = bake_atlas(mesh, ATLAS_TILE, fallback_rgb=fallback)
+        return bake_atlas(mesh, ATLAS_TILE, fallback_rgb=fallback)
     except MeshError as exc:
         raise ItemError(f"item {item.name}: {exc}") from exc
-    return mesh, atlas
 
 
 def _proxy_visual(item: ItemInfo):

@@ -232,6 +232,65 @@ def transformed(mesh: TexturedMesh, scale: float, offset: np.ndarray) -> Texture
                         mesh.face_material, mesh.materials, dict(mesh.textures))
 
 
+def outward(mesh: TexturedMesh, weld: float = 1e-5) -> TexturedMesh:
+    """`mesh` with its faces wound outwards (counter-clockwise seen from outside), which
+    is what pybullet's renderer draws: it culls faces seen from behind.
+
+    Many scans are wound inwards, wholly or in patches (the flashlight, the band-aid box):
+    from above the cameras then saw through an item's top to the inside of its bottom,
+    a flat patch at the floor. Faces are made consistent with their neighbours across
+    shared edges (vertices within `weld` metres merged; an edge of more than two faces
+    joins nothing), and each connected patch is then turned so that most of its area
+    faces away from the item's centre.
+    """
+    _, welded = np.unique(np.round(mesh.vertices / weld).astype(np.int64), axis=0, return_inverse=True)
+    f = welded.ravel()[mesh.faces]
+    n_faces = len(f)
+    # directed edges: face k has (f0,f1), (f1,f2), (f2,f0)
+    heads = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    tails = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    owner = np.tile(np.arange(n_faces), 3)
+    key = np.minimum(heads, tails) * (int(welded.max()) + 1) + np.maximum(heads, tails)
+    order = np.argsort(key, kind="stable")
+    k_sorted = key[order]
+    starts = np.flatnonzero(np.r_[True, k_sorted[1:] != k_sorted[:-1]])
+    sizes = np.diff(np.r_[starts, len(order)])
+    neighbours: list[list[tuple[int, bool]]] = [[] for _ in range(n_faces)]
+    for s0 in starts[sizes == 2]:
+        e0, e1 = order[s0], order[s0 + 1]
+        same = heads[e0] == heads[e1]  # same direction in both faces: one of them is flipped
+        a, b = int(owner[e0]), int(owner[e1])
+        neighbours[a].append((b, bool(same)))
+        neighbours[b].append((a, bool(same)))
+    flip = np.zeros(n_faces, dtype=bool)
+    patch = np.full(n_faces, -1)
+    for seed in range(n_faces):
+        if patch[seed] >= 0:
+            continue
+        patch[seed] = seed
+        stack = [seed]
+        while stack:
+            k = stack.pop()
+            for j, same in neighbours[k]:
+                if patch[j] < 0:
+                    patch[j] = seed
+                    flip[j] = flip[k] ^ same
+                    stack.append(j)
+    faces = np.where(flip[:, None], mesh.faces[:, ::-1], mesh.faces)
+    face_uvs = np.where(flip[:, None], mesh.face_uvs[:, ::-1], mesh.face_uvs)
+    v = mesh.vertices[faces]
+    normal = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    centre = mesh.vertices[np.unique(mesh.faces)].mean(axis=0)
+    facing = ((v.mean(axis=1) - centre) * normal).sum(axis=1)  # > 0: away from the centre (area-weighted)
+    for p in np.unique(patch):
+        members = patch == p
+        if facing[members].sum() < 0:
+            faces[members] = faces[members][:, ::-1]
+            face_uvs[members] = face_uvs[members][:, ::-1]
+    return TexturedMesh(mesh.vertices, mesh.uvs, faces, face_uvs, mesh.face_material, list(mesh.materials),
+                        dict(mesh.textures))
+
+
 def write_obj(mesh: TexturedMesh, path: str, texture_file: str | None = None) -> None:
     """Write the mesh (vertices, texture coordinates, faces) and, with `texture_file`, an MTL
     beside it naming that image as the one material's `map_Kd`."""

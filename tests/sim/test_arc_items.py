@@ -176,3 +176,29 @@ def test_packaged_goods_collide_as_one_hull_and_irregular_items_as_a_decompositi
             return sum(1 for line in f if line.startswith("o "))
     assert hulls("crayons") == 0  # a box: one mesh, which pybullet collides as its convex hull
     assert 2 <= hulls("fiskars_scissors") <= 16  # V-HACD, capped
+
+
+@pytest.mark.parametrize("name", ["flashlight", "band_aid_tape", "speed_stick"])
+def test_an_item_lying_as_it_was_scanned_shows_its_top_to_the_cameras(name):
+    """These scans are wound inwards and pybullet's renderer culls faces seen from behind:
+    lying as scanned, the cameras saw through the top to the inside of the bottom (the
+    flashlight's top 2.4 cm low, the band-aid box's 4 cm), and the item got no grasp."""
+    from sim.arc_items import item_spec
+    from sim.render import cam_to_world, render
+
+    world = SimWorld(default_layout(), [], seed=0, settle_steps=0)
+    try:
+        world.add_object(item_spec(read_items().get(name)), (0.0, 0.0, 0.2), p.getQuaternionFromEuler([0.0, 0.0, 0.3]),
+                         settle_steps=0)
+        body = world.body_of(name)
+        top = p.getAABB(body, physicsClientId=world.client)[1][2]
+        spec = world.cameras["tote-0"]
+        seg: list = []
+        _, depth = render(world.client, spec, world.rng, segmentation=seg)
+        rows, cols = np.nonzero(seg[0] == body)
+        z = depth[rows, cols]
+        seen = cam_to_world(spec) @ np.stack([(cols - spec.cx) * z / spec.fx, (rows - spec.cy) * z / spec.fy, z,
+                                              np.ones_like(z)])
+        assert top - np.percentile(seen[2], 95) < 0.01
+    finally:
+        world.close()

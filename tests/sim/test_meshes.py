@@ -3,7 +3,8 @@ import cv2
 import numpy as np
 import pytest
 
-from sim.meshes import MeshError, bake_atlas, box_mesh, cylinder_mesh, decimate, face_normals, read_obj, write_obj
+from sim.meshes import (MeshError, TexturedMesh, bake_atlas, box_mesh, cylinder_mesh, decimate, face_normals, outward,
+                        read_obj, write_obj)
 
 
 def _write_two_material_obj(folder, grid: int = 30):
@@ -97,3 +98,19 @@ def test_written_obj_reads_back_with_normals_that_face_out(tmp_path):
     for mesh in (box, cylinder_mesh(0.05, 0.05, 0.2)):
         centres = mesh.vertices[mesh.faces].mean(axis=1)
         assert (np.einsum("ij,ij->i", face_normals(mesh), centres) > 0).all()  # outward on a convex solid
+
+
+def test_outward_turns_faces_wound_inwards_wholly_or_in_patches():
+    """pybullet's renderer culls faces seen from behind: a scan wound inwards showed the
+    inside of its far side. The faces come out wound outwards, whichever were not."""
+    cyl = cylinder_mesh(0.05, 0.05, 0.2)
+    inside_out = TexturedMesh(cyl.vertices, cyl.uvs, cyl.faces[:, ::-1].copy(), cyl.face_uvs[:, ::-1].copy(),
+                              cyl.face_material, cyl.materials)
+    patchy = cyl.faces.copy()
+    patchy[::3] = patchy[::3, ::-1]  # every third face turned
+    mixed = TexturedMesh(cyl.vertices, cyl.uvs, patchy, cyl.face_uvs, cyl.face_material, cyl.materials)
+    for mesh in (cyl, inside_out, mixed):
+        fixed = outward(mesh)
+        centres = fixed.vertices[fixed.faces].mean(axis=1)
+        assert (np.einsum("ij,ij->i", face_normals(fixed), centres) > 0).all()
+        assert sorted(map(sorted, fixed.faces.tolist())) == sorted(map(sorted, mesh.faces.tolist()))
