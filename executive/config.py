@@ -84,6 +84,7 @@ class PerceptionConfig:
     grasp_spacing_cells: int = 10  # grasp centres at least this far apart, heightmap cells
     target_weight: float = 0.7  # pick task: share of a proposal's score that depends on looking like a target
     empty_cells: int = 60  # fewer foreground heightmap cells than this: the source is empty (60 cells of 2 mm: 2.4 cm²)
+    depthless_below_cells: int = 1200  # fewer than this (a few small objects left): look again for objects without depth
     finger_margin: float = 0.004  # metres: a grasp's finger footprint is checked this much longer at each end
     floor_grasp_height: float = 0.008  # metres: a thin object this tall, fingers on the floor beside it (0 = off)
     recognizer: str = "colour"  # "colour": the training-free matcher; else a trained model's method (docs/recognition-nets.md)
@@ -95,7 +96,7 @@ class PerceptionConfig:
     device: str = "cpu"  # where the trained networks run: "cpu", "cuda" or "cuda:N"
 
     #: Fields that may be 0 (every other number must be positive).
-    MAY_BE_ZERO = ("lip_margin_px", "finger_margin", "floor_grasp_height")
+    MAY_BE_ZERO = ("lip_margin_px", "finger_margin", "floor_grasp_height", "depthless_below_cells")
     #: The values a text field may take (None: any text).
     CHOICES = {"recognizer": ("colour", "nn", "siamese", "two-stream", "ge", "n-net", "k-net", "two-stage"),
                "recognition_model": None, "suction": ("baseline", "fcn"), "suction_model": None,

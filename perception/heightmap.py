@@ -378,6 +378,7 @@ class _Params:
     depth_threshold: float
     min_blob_cells: int
     fill_requires_color: bool
+    floor_dropouts: bool
 
 
 @dataclass(frozen=True)
@@ -466,6 +467,8 @@ def _splat_band(grid: _Grid, height: np.ndarray, job: _ViewJob, p: _Params, band
         np.maximum.at(height, cell.take(fg), hs.take(fg))
     if rules is not None:
         _mark_missing(grid.missing, job, band, depth, rules, p)
+    elif p.floor_dropouts:
+        _mark_floor_dropouts(grid.missing, t, band, depth, p)
 
 
 def _rank_points(top_key: np.ndarray, cell: np.ndarray, hs: np.ndarray, sel: np.ndarray, base: int,
@@ -547,6 +550,25 @@ def _mark_missing(missing: np.ndarray, job: _ViewJob, band: slice, depth: np.nda
             missing[_cells_at(tb, band, gi, g_d, p.shape)] = True
 
 
+def _mark_floor_dropouts(missing: np.ndarray, t: _GridTables, band: slice, depth: np.ndarray, p: _Params) -> None:
+    """Without a background: mark the cells where the band's missing-depth pixels' rays
+    meet the floor (height 0, at depth -ch / Fh), as if an empty-bin capture had seen the
+    floor there. The bin's known floor stands in for the capture; walls are not modelled,
+    so a ray that meets a wall first lands past it, outside the grid, and marks nothing."""
+    gap = np.equal(depth, np.float32(0.0), out=_scratch.get("gap", depth.size, bool))
+    gi = gap.nonzero()[0]
+    if not gi.size:
+        return
+    fh = _take(t.Fh[band], gi, "gfh")
+    down = fh < 0  # rays that go down meet the floor in front of the camera
+    gi, fh = gi[down], fh[down]
+    g_d = np.float32(-t.ch) / fh
+    inside = (g_d > _take(t.lo[band], gi, "glo")) & (g_d < _take(t.hi[band], gi, "ghi"))
+    gi, g_d = gi[inside], g_d[inside]
+    if gi.size:
+        missing[_cells_at(t, band, gi, g_d, p.shape)] = True
+
+
 def _winner_colors(top_key: np.ndarray, rgbx: np.ndarray, pix_bits: int, shape: tuple[int, int]) -> np.ndarray:
     """(rows, cols, 3) uint8: the colour of each cell's winning pixel (the key's low
     bits), black where no point landed (key -1).
@@ -607,6 +629,7 @@ def fuse_heightmap(
     color_threshold: float = COLOR_THRESHOLD,
     depth_threshold: float = DEPTH_THRESHOLD,
     fill_requires_color: bool = True,
+    floor_dropouts: bool = False,
     threads: int | None = None,
 ) -> Heightmap:
     """Fuse registered RGB-D views into one top-down heightmap over `bounds`.
@@ -625,7 +648,10 @@ def fuse_heightmap(
     with the poses as given (the authors' `getHeightmap.m`). Missing depth is filled at
     `fill_missing_height` where no view observed the cell and a view lost depth over
     its background there, on pixels whose colour differs from the background
-    (`fill_requires_color`, default; False fills every dropout). `threads` > 1
+    (`fill_requires_color`, default; False fills every dropout). Without backgrounds,
+    `floor_dropouts` fills the same way where missing-depth pixels' rays meet the bin's
+    floor (z_min): the floor the empty bin would show stands in for its capture (no
+    colour rule: there is no empty-bin colour to compare with). `threads` > 1
     processes the views on that many threads (default: $PICKFIRST_FUSION_THREADS, else
     1; at most 4 and one per view); the result does not depend on it. Exact rules in
     the module docstring.
@@ -644,7 +670,7 @@ def fuse_heightmap(
     if threads is not None and (isinstance(threads, bool) or int(threads) != threads or threads < 1):
         raise PerceptionInputError(f"threads: expected None or a positive integer, got {threads}")
     params = _Params(shape, pix_bits, float(floor_margin), t_color, float(depth_threshold),
-                     int(min_blob_cells), bool(fill_requires_color))
+                     int(min_blob_cells), bool(fill_requires_color), bool(floor_dropouts))
 
     def new_grid() -> _Grid:
         return _Grid(top_key=np.full(n_cells, -1, np.int64), height=np.zeros(n_cells, np.float32),

@@ -80,6 +80,7 @@ class PerceptionSettings:
     grasp_spacing_cells: int = 10  # grasp centres at least this far apart on the heightmap
     target_weight: float = 0.7  # pick task: share of a proposal's score that depends on looking like a target
     empty_cells: int = 60
+    depthless_below_cells: int = 1200  # see executive.config.PerceptionConfig
     finger_margin: float = 0.004  # see executive.config.PerceptionConfig
     floor_grasp_height: float = 0.008  # 0: thin objects need the usual 2 cm hill too
 

@@ -50,11 +50,19 @@ def object_mask(view: CameraView, bounds: Bounds, floor_margin: float = FLOOR_MA
 
 def occupied_cells(heightmap, wall_margin: float) -> int:
     """Foreground cells above the floor, away from the walls (whose inner faces show at the edges)."""
+    return _inside_walls(heightmap.foreground & (heightmap.height > FLOOR_MARGIN), heightmap, wall_margin)
+
+
+def filled_cells(heightmap, wall_margin: float) -> int:
+    """Cells filled for missing depth (an object the cameras see no depth on), away from the walls."""
+    return _inside_walls(heightmap.filled, heightmap, wall_margin)
+
+
+def _inside_walls(cells: np.ndarray, heightmap, wall_margin: float) -> int:
     m = max(int(round(wall_margin / heightmap.resolution)), 0)
-    fg = heightmap.foreground & (heightmap.height > FLOOR_MARGIN)
     if m:
-        fg = fg[m:-m, m:-m]
-    return int(np.count_nonzero(fg))
+        cells = cells[m:-m, m:-m]
+    return int(np.count_nonzero(cells))
 
 
 class ChooseSource(TaskBehaviour):
@@ -117,10 +125,13 @@ class ProposeSuction(TaskBehaviour):
         views = [frame_to_view(f) for f in self.bb.frames]
         heightmap = fuse_heightmap(views, None, bounds, resolution=settings.heightmap_resolution,
                                    floor_margin=FLOOR_MARGIN)  # flat objects too: a 1 cm thick one is still there
-        self.bb.heightmap = heightmap
         occupied = occupied_cells(heightmap, WALL_MARGIN)
         weighs_empty = self._weighs_empty()
-        if occupied < settings.empty_cells or weighs_empty:
+        unseen = 0
+        if occupied < settings.depthless_below_cells and not weighs_empty:
+            heightmap, unseen = self._look_for_objects_without_depth(views, bounds)
+        self.bb.heightmap = heightmap
+        if (occupied < settings.empty_cells and unseen < settings.empty_cells) or weighs_empty:
             self.bb.source_empty = True
             self.bb.proposals = []
             self.feedback_message = (f"source empty ({occupied} occupied cells)" if not weighs_empty else
@@ -150,8 +161,19 @@ class ProposeSuction(TaskBehaviour):
         proposals.sort(key=lambda p: -p.score)
         self.bb.source_empty = False
         self.bb.proposals = proposals
-        self.feedback_message = f"{len(proposals)} suction proposals, {occupied} occupied cells"
+        self.feedback_message = f"{len(proposals)} suction proposals, {occupied} occupied cells" + (
+            f", {unseen} cells without depth filled" if unseen else "")
         return Status.SUCCESS  # none for the cup can still leave grasps (a thin stick); SelectProposal decides
+
+    def _look_for_objects_without_depth(self, views: list[CameraView], bounds: Bounds):
+        """The heightmap again, with the depth dropouts over the bin's floor filled (a clear
+        glass, a black flashlight: the cameras return almost no depth on them), and how many
+        such cells lie away from the walls. Only once few objects are left
+        (`depthless_below_cells`): in a full bin, dropouts at the edges of tall objects
+        would fill the gaps between them."""
+        filled_map = fuse_heightmap(views, None, bounds, resolution=self.task.perception.heightmap_resolution,
+                                    floor_margin=FLOOR_MARGIN, floor_dropouts=True)  # filled at 3 cm, as the paper
+        return filled_map, filled_cells(filled_map, WALL_MARGIN)
 
     def _weighs_empty(self) -> bool:
         """The source scale reads no more than `policy.back_in_source_g` and the tracker lists

@@ -189,6 +189,23 @@ def test_missing_depth_is_filled_at_three_centimetres():
     assert not (hm.filled & hm.observed).any()
 
 
+def test_without_background_floor_dropouts_fill_where_the_rays_meet_the_floor():
+    """No empty-bin capture: the bin's floor stands in for it. A clear object's missing
+    depth is filled at 3 cm under it (where the rays would have met the floor), only with
+    floor_dropouts, and not where the camera saw the floor."""
+    glass = Box(lo=(-0.12, -0.05, 0.0), hi=(-0.06, 0.01, 0.08))
+    view, sid = render(CAM, [glass])
+    seen_through = view.depth.copy()
+    seen_through[sid == 1] = 0.0
+    clear = CameraView(view.color, seen_through, view.K, view.cam_to_world)
+    assert not fuse_heightmap([clear], None, BOUNDS, RES).filled.any()
+    hm = fuse_heightmap([clear], None, BOUNDS, RES, floor_dropouts=True)
+    under = box_cells(glass, shrink=6)
+    assert hm.filled[under].all()
+    np.testing.assert_allclose(hm.height[under], 0.03)
+    assert not hm.filled[far_from(glass, 0.12)].any() and not (hm.filled & hm.observed).any()
+
+
 def test_missing_depth_needs_a_colour_change_to_be_filled():
     view, _ = render(CAM, [])
     bg, _ = render(CAM, [])

@@ -41,8 +41,9 @@ def cell_with():
     """The sim cell with the tote emptied and one scripted object in it."""
     cells = []
 
-    def make(spec: ObjectSpec, position, orientation):
-        cell = build_cell(load_deployment(DEFAULT_DEPLOYMENT), {"objects": 0, "seed": 1, "object_set": "blobs", "camera_noise": False})
+    def make(spec: ObjectSpec, position, orientation, camera_noise: bool = False):
+        cell = build_cell(load_deployment(DEFAULT_DEPLOYMENT), {"objects": 0, "seed": 1, "object_set": "blobs",
+                                                                "camera_noise": camera_noise})
         cells.append(cell)
         world = cell.arm.world if hasattr(cell.arm, "world") else None
         cell.start()
@@ -143,3 +144,19 @@ def test_a_source_its_scale_and_the_tracker_call_empty_is_empty_whatever_the_cam
         run_to_end(b, task)
     assert propose.bb.source_empty is empty
     assert (propose.status is Status.FAILURE) is empty
+
+
+def test_a_clear_glass_the_depth_cameras_barely_see_is_found_and_picked(cell_with):
+    """The depth cameras return (almost) no depth on the clear wine glass; once few objects
+    are left, the heightmap is fused again with the dropouts over the floor filled at 3 cm
+    (the paper's rule for missing depth), so the glass gets grasps and is picked instead of
+    the source being called empty with it still there."""
+    from sim.arc_items import item_spec, read_items
+
+    glass = item_spec(read_items().get("plastic_wine_glass"))
+    cell, world = cell_with(glass, (0.0, 0.0, 0.05), p.getQuaternionFromEuler([np.pi / 2, 0, 0.4]), camera_noise=True)
+    where = world.position("plastic_wine_glass")
+    planner, proposals = attempt_until_held(cell)
+    assert proposals and any(q.primitive == "grasp-down" and np.hypot(*(np.asarray(q.position[:2]) - where[:2])) < 0.06
+                             for q in proposals[0])
+    assert world.held_object() == "plastic_wine_glass", [(a.primitive, a.success) for a in planner.history]
