@@ -28,7 +28,7 @@ from hal.actions import Timer
 from hal.errors import HalError, ProtectiveStop
 from hal.interfaces import Arm, LifecycleState, ParallelGripper, SuctionCup
 from trees.base import TaskBehaviour
-from trees.checks import put_back_and_check
+from trees.checks import put_back_and_check, report_drop
 from trees.motion import above
 from trees.tools import holding, stop_holding
 
@@ -115,15 +115,18 @@ class RecoverDevice(TaskBehaviour):
 
     def _home_and_put_back(self, arm: Arm):
         cell, motion = self.task.cell, self.task.motion
-        if not holding(cell):
+        held = holding(cell)
+        if not held:
             # as a failed grasp does: let go where the tool is before it rises, so what the
             # fingers caught without the gripper seeing it stays there (a jaw timeout had
             # pinched a sponge that the reading missed, and the arm carried it home and out)
             yield from stop_holding(cell)
         yield arm.start_move_to(above(arm.pose().xyz, motion.safe_z))
+        reason = f"{self.read('fault').device} fault"
         if holding(cell):  # still holding: back where it came from, then start over
-            reason = f"{self.read('fault').device} fault"
             yield from put_back_and_check(self, reason, f"when put back after the {reason}")
+        elif held:  # it slipped out on the way up (over a bin, it fell in there): the scales say where
+            yield from report_drop(self, None, where=f"rising after the {reason}", name_by_weight=False)
         yield arm.start_home()
 
 

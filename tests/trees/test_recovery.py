@@ -174,3 +174,26 @@ def test_a_tool_that_holds_nothing_after_a_fault_lets_go_before_it_rises(scripte
     assert heights and heights[0] == (False, 0.05)  # off where the cup was, before any rise
     assert [k for k, _ in events] == ["fault", "recovery"]  # nothing held: nothing put back
     assert arm.at.position == (0.6, 0.0, 0.55)
+
+
+def test_an_object_that_slips_out_while_the_recovery_rises_is_a_drop(scripted):
+    """An arm fault during a place's descent; rising from it, the object slipped out (on
+    fault-mix seed 9606 into the bin below, while the tracker kept it in the tote). The
+    tote's scale is 66 g short of its reading before the pick: the object left it."""
+    from executive.state import StateTracker
+    task, events = scripted(good_spots=[(0.1, 0.0)], tote_grams=934.0)
+    task.masses = {"sponges": 0.066}
+    task.state = StateTracker.for_locations(task.cell.locations, {"tote": ["unknown", "unknown"]}, task.masses)
+    writer = py_trees.blackboard.Client(name="test")
+    writer.register_key(key="/task/source_grams_before", access=py_trees.common.Access.WRITE)
+    writer.set("/task/source_grams_before", 1000.0)
+    arm, suction = task.cell.arm, task.cell.suction
+    arm.move_to(Pose((0.1, 0.0, 0.05), (1.0, 0.0, 0.0, 0.0)))
+    suction.on()
+    suction.drop_on_lift = True  # lost above 0.2 m
+    inject(arm, FaultSpec("arm", "move_to", "fault", at=(1,)))
+    root = py_trees.composites.Selector("root", memory=True, children=[DescendInTote("down"), create_recovery_tree()])
+    assert tick(root, task) is Status.SUCCESS
+    drops = [data for kind, data in events if kind == "dropped"]
+    assert drops == [{"back_in_source": False, "name": None, "where": "rising after the arm fault"}]
+    assert task.state.snapshot()["tote"] == ["unknown"]
