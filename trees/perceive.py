@@ -25,6 +25,10 @@ FLOOR_MARGIN = 0.006  # metres above the bin floor that count as an object
 WALL_MARGIN = 0.01  # metres inside the walls
 DOUBTFUL_SCORE = 0.5  # flush grasps the sweep or slot check refused, when nothing else is left, score this much
 FLUSH_SLOT = 0.003  # a flush grasp's finger (1.2 cm + clearance) needs the first cells past the wall margin free
+#: Filled cells (missing depth over the floor) it takes to be an object the cameras see no
+#: depth on: a clear wine glass alone in the tote fills 800 to 3200; the fills beside the
+#: objects they do see (edge dropouts behind a box) are strips of 50 to 130.
+DEPTHLESS_MIN_CELLS = 300
 
 
 def frame_to_view(frame: RGBDFrame) -> CameraView:
@@ -173,6 +177,11 @@ class ProposeSuction(TaskBehaviour):
         would fill the gaps between them."""
         filled_map = fuse_heightmap(views, None, bounds, resolution=self.task.perception.heightmap_resolution,
                                     floor_margin=FLOOR_MARGIN, floor_dropouts=True)  # filled at 3 cm, as the paper
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(filled_map.filled.astype(np.uint8), connectivity=8)
+        small = np.isin(labels, np.flatnonzero(stats[:, cv2.CC_STAT_AREA] < DEPTHLESS_MIN_CELLS)) & filled_map.filled
+        if small.any():  # strips beside objects the cameras do see: no object, back to unobserved floor
+            filled_map = dataclasses.replace(filled_map, filled=filled_map.filled & ~small,
+                                             height=np.where(small, 0.0, filled_map.height).astype(filled_map.height.dtype))
         return filled_map, filled_cells(filled_map, WALL_MARGIN)
 
     def _weighs_empty(self) -> bool:
