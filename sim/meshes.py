@@ -244,13 +244,31 @@ def outward(mesh: TexturedMesh, weld: float = 1e-5) -> TexturedMesh:
     faces away from the item's centre.
     """
     _, welded = np.unique(np.round(mesh.vertices / weld).astype(np.int64), axis=0, return_inverse=True)
-    f = welded.ravel()[mesh.faces]
+    patch, flip = _consistent_patches(welded.ravel()[mesh.faces])
+    faces = np.where(flip[:, None], mesh.faces[:, ::-1], mesh.faces)
+    face_uvs = np.where(flip[:, None], mesh.face_uvs[:, ::-1], mesh.face_uvs)
+    v = mesh.vertices[faces]
+    normal = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    centre = mesh.vertices[np.unique(mesh.faces)].mean(axis=0)
+    facing = ((v.mean(axis=1) - centre) * normal).sum(axis=1)  # > 0: away from the centre (area-weighted)
+    for p in np.unique(patch):
+        members = patch == p
+        if facing[members].sum() < 0:
+            faces[members] = faces[members][:, ::-1]
+            face_uvs[members] = face_uvs[members][:, ::-1]
+    return TexturedMesh(mesh.vertices, mesh.uvs, faces, face_uvs, mesh.face_material, list(mesh.materials),
+                        dict(mesh.textures))
+
+
+def _consistent_patches(f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For faces `f` (F x 3, welded vertex indices): each face's patch (faces joined
+    through edges of exactly two faces) and whether to turn it to agree with the patch's
+    first face (two faces agree when they run their shared edge in opposite directions)."""
     n_faces = len(f)
-    # directed edges: face k has (f0,f1), (f1,f2), (f2,f0)
-    heads = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    heads = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])  # directed edges of face k: (f0,f1), (f1,f2), (f2,f0)
     tails = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
     owner = np.tile(np.arange(n_faces), 3)
-    key = np.minimum(heads, tails) * (int(welded.max()) + 1) + np.maximum(heads, tails)
+    key = np.minimum(heads, tails) * (int(f.max()) + 1) + np.maximum(heads, tails)
     order = np.argsort(key, kind="stable")
     k_sorted = key[order]
     starts = np.flatnonzero(np.r_[True, k_sorted[1:] != k_sorted[:-1]])
@@ -258,10 +276,10 @@ def outward(mesh: TexturedMesh, weld: float = 1e-5) -> TexturedMesh:
     neighbours: list[list[tuple[int, bool]]] = [[] for _ in range(n_faces)]
     for s0 in starts[sizes == 2]:
         e0, e1 = order[s0], order[s0 + 1]
-        same = heads[e0] == heads[e1]  # same direction in both faces: one of them is flipped
+        same = bool(heads[e0] == heads[e1])  # the same direction in both: one of them is turned
         a, b = int(owner[e0]), int(owner[e1])
-        neighbours[a].append((b, bool(same)))
-        neighbours[b].append((a, bool(same)))
+        neighbours[a].append((b, same))
+        neighbours[b].append((a, same))
     flip = np.zeros(n_faces, dtype=bool)
     patch = np.full(n_faces, -1)
     for seed in range(n_faces):
@@ -276,19 +294,7 @@ def outward(mesh: TexturedMesh, weld: float = 1e-5) -> TexturedMesh:
                     patch[j] = seed
                     flip[j] = flip[k] ^ same
                     stack.append(j)
-    faces = np.where(flip[:, None], mesh.faces[:, ::-1], mesh.faces)
-    face_uvs = np.where(flip[:, None], mesh.face_uvs[:, ::-1], mesh.face_uvs)
-    v = mesh.vertices[faces]
-    normal = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-    centre = mesh.vertices[np.unique(mesh.faces)].mean(axis=0)
-    facing = ((v.mean(axis=1) - centre) * normal).sum(axis=1)  # > 0: away from the centre (area-weighted)
-    for p in np.unique(patch):
-        members = patch == p
-        if facing[members].sum() < 0:
-            faces[members] = faces[members][:, ::-1]
-            face_uvs[members] = face_uvs[members][:, ::-1]
-    return TexturedMesh(mesh.vertices, mesh.uvs, faces, face_uvs, mesh.face_material, list(mesh.materials),
-                        dict(mesh.textures))
+    return patch, flip
 
 
 def write_obj(mesh: TexturedMesh, path: str, texture_file: str | None = None) -> None:
