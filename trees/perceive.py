@@ -177,7 +177,7 @@ class ProposeSuction(TaskBehaviour):
         would fill the gaps between them."""
         filled_map = fuse_heightmap(views, None, bounds, resolution=self.task.perception.heightmap_resolution,
                                     floor_margin=FLOOR_MARGIN, floor_dropouts=True)  # filled at 3 cm, as the paper
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(filled_map.filled.astype(np.uint8), connectivity=8)
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(filled_map.filled.astype(np.uint8), connectivity=8)
         small = np.isin(labels, np.flatnonzero(stats[:, cv2.CC_STAT_AREA] < DEPTHLESS_MIN_CELLS)) & filled_map.filled
         if small.any():  # strips beside objects the cameras do see: no object, back to unobserved floor
             filled_map = dataclasses.replace(filled_map, filled=filled_map.filled & ~small,
