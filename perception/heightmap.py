@@ -309,7 +309,7 @@ def _drop_small_blobs(mask: np.ndarray, min_cells: int) -> np.ndarray:
 
 
 def _check_inputs(views, backgrounds, bounds, resolution, fill_missing_height, min_blob_cells, floor_margin,
-                  color_threshold, depth_threshold):
+                  color_threshold, depth_threshold, min_filled_cells=None):
     bounds = validate_bounds(bounds)
     if isinstance(views, CameraView) or not isinstance(views, Sequence) or len(views) == 0:
         raise PerceptionInputError("views: expected a non-empty sequence of CameraView")
@@ -325,8 +325,11 @@ def _check_inputs(views, backgrounds, bounds, resolution, fill_missing_height, m
     ):
         if not ok:
             raise PerceptionInputError(f"{name}: expected a finite non-negative length in metres, got {value}")
-    if isinstance(min_blob_cells, bool) or int(min_blob_cells) != min_blob_cells or min_blob_cells < 0:
-        raise PerceptionInputError(f"min_blob_cells: expected a non-negative integer, got {min_blob_cells}")
+    for name, cells in (("min_blob_cells", min_blob_cells), ("min_filled_cells", min_filled_cells)):
+        if name == "min_filled_cells" and cells is None:  # None: as min_blob_cells
+            continue
+        if isinstance(cells, bool) or int(cells) != cells or cells < 0:
+            raise PerceptionInputError(f"{name}: expected a non-negative integer, got {cells}")
     t = _color_threshold_u8(color_threshold)
     pairs = []
     for i, view in enumerate(views):
@@ -542,12 +545,7 @@ def _mark_missing(missing: np.ndarray, job: _ViewJob, band: slice, depth: np.nda
         gap &= rules.changed
     gi = gap.nonzero()[0]
     if gi.size:
-        tb = job.tb
-        g_d = _take(job.bg.depth.reshape(-1)[band], gi, "gd")
-        inside = (g_d > _take(tb.lo[band], gi, "glo")) & (g_d < _take(tb.hi[band], gi, "ghi"))
-        gi, g_d = gi[inside], g_d[inside]
-        if gi.size:
-            missing[_cells_at(tb, band, gi, g_d, p.shape)] = True
+        _mark_in_grid(missing, job.tb, band, gi, _take(job.bg.depth.reshape(-1)[band], gi, "gd"), p)
 
 
 def _mark_floor_dropouts(missing: np.ndarray, t: _GridTables, band: slice, depth: np.ndarray, p: _Params) -> None:
@@ -562,7 +560,13 @@ def _mark_floor_dropouts(missing: np.ndarray, t: _GridTables, band: slice, depth
     fh = _take(t.Fh[band], gi, "gfh")
     down = fh < 0  # rays that go down meet the floor in front of the camera
     gi, fh = gi[down], fh[down]
-    g_d = np.float32(-t.ch) / fh
+    _mark_in_grid(missing, t, band, gi, np.float32(-t.ch) / fh, p)
+
+
+def _mark_in_grid(missing: np.ndarray, t: _GridTables, band: slice, gi: np.ndarray, g_d: np.ndarray,
+                  p: _Params) -> None:
+    """Mark the cells of the band's pixels `gi` seen at depths `g_d` (by the tables `t`),
+    those of them that land in the grid."""
     inside = (g_d > _take(t.lo[band], gi, "glo")) & (g_d < _take(t.hi[band], gi, "ghi"))
     gi, g_d = gi[inside], g_d[inside]
     if gi.size:
@@ -630,6 +634,7 @@ def fuse_heightmap(
     depth_threshold: float = DEPTH_THRESHOLD,
     fill_requires_color: bool = True,
     floor_dropouts: bool = False,
+    min_filled_cells: int | None = None,
     threads: int | None = None,
 ) -> Heightmap:
     """Fuse registered RGB-D views into one top-down heightmap over `bounds`.
@@ -651,14 +656,15 @@ def fuse_heightmap(
     (`fill_requires_color`, default; False fills every dropout). Without backgrounds,
     `floor_dropouts` fills the same way where missing-depth pixels' rays meet the bin's
     floor (z_min): the floor the empty bin would show stands in for its capture (no
-    colour rule: there is no empty-bin colour to compare with). `threads` > 1
+    colour rule: there is no empty-bin colour to compare with). Filled blobs smaller than
+    `min_filled_cells` (default `min_blob_cells`) are not filled. `threads` > 1
     processes the views on that many threads (default: $PICKFIRST_FUSION_THREADS, else
     1; at most 4 and one per view); the result does not depend on it. Exact rules in
     the module docstring.
     """
     bounds, pairs, t_color = _check_inputs(
         views, backgrounds, bounds, resolution, fill_missing_height, min_blob_cells, floor_margin,
-        color_threshold, depth_threshold,
+        color_threshold, depth_threshold, min_filled_cells,
     )
     shape = _grid_shape(bounds, resolution)
     n_cells = shape[0] * shape[1]
@@ -707,7 +713,8 @@ def fuse_heightmap(
 
     height = grid.height
     np.clip(height, 0.0, z_range, out=height)
-    filled = _drop_small_blobs((grid.missing & ~observed).reshape(shape), int(min_blob_cells))
+    min_filled = min_blob_cells if min_filled_cells is None else min_filled_cells
+    filled = _drop_small_blobs((grid.missing & ~observed).reshape(shape), int(min_filled))
     height = height.reshape(shape)
     height[filled] = min(float(fill_missing_height), z_range)
     return Heightmap(

@@ -176,12 +176,8 @@ class ProposeSuction(TaskBehaviour):
         (`depthless_below_cells`): in a full bin, dropouts at the edges of tall objects
         would fill the gaps between them."""
         filled_map = fuse_heightmap(views, None, bounds, resolution=self.task.perception.heightmap_resolution,
-                                    floor_margin=FLOOR_MARGIN, floor_dropouts=True)  # filled at 3 cm, as the paper
-        _, labels, stats, _ = cv2.connectedComponentsWithStats(filled_map.filled.astype(np.uint8), connectivity=8)
-        small = np.isin(labels, np.flatnonzero(stats[:, cv2.CC_STAT_AREA] < DEPTHLESS_MIN_CELLS)) & filled_map.filled
-        if small.any():  # strips beside objects the cameras do see: no object, back to unobserved floor
-            filled_map = dataclasses.replace(filled_map, filled=filled_map.filled & ~small,
-                                             height=np.where(small, 0.0, filled_map.height).astype(filled_map.height.dtype))
+                                    floor_margin=FLOOR_MARGIN, floor_dropouts=True,  # filled at 3 cm, as the paper
+                                    min_filled_cells=DEPTHLESS_MIN_CELLS)  # no strips beside objects the cameras see
         return filled_map, filled_cells(filled_map, WALL_MARGIN)
 
     def _weighs_empty(self) -> bool:

@@ -204,6 +204,11 @@ def test_without_background_floor_dropouts_fill_where_the_rays_meet_the_floor():
     assert hm.filled[under].all()
     np.testing.assert_allclose(hm.height[under], 0.03)
     assert not hm.filled[far_from(glass, 0.12)].any() and not (hm.filled & hm.observed).any()
+    blob = int(hm.filled.sum())  # filled blobs under min_filled_cells are not filled; the views' blobs stay
+    fewer = fuse_heightmap([clear], None, BOUNDS, RES, floor_dropouts=True, min_filled_cells=blob + 1)
+    assert not fewer.filled.any() and (fewer.foreground == hm.foreground).all()
+    with pytest.raises(PerceptionInputError, match="min_filled_cells"):
+        fuse_heightmap([clear], None, BOUNDS, RES, floor_dropouts=True, min_filled_cells=-1)
 
 
 def test_missing_depth_needs_a_colour_change_to_be_filled():
