@@ -19,7 +19,7 @@ from trees.recovery import create_recovery_tree
 from trees.base import TaskBehaviour
 from trees.tools import can_grasp, gripping, let_go, tool_for, use_tool
 
-from conftest import ScriptedArm
+from scripted_devices import ScriptedArm
 from ticking import run_to_end
 
 
