@@ -19,6 +19,12 @@ is rebuilt identically on any machine, and whenever the item's files change):
    inwards, wholly or in patches: from above, the cameras saw through the flashlight's
    or the band-aid box's top to the inside of its bottom, a flat patch at the floor that
    got no grasp. The visual mesh's faces are turned outwards (`sim.meshes.outward`).
+5. Holes: the scans miss what the turntable capture never saw (the tissue box's and the
+   DVD's sides, the flashlight's ends), and physics has a solid there. Behind the scan
+   the visual holds the collision hulls (`sim.hull`), `BACKING_INSET` inwards and in the
+   product's colour: a camera looking into a hole sees that solid, not the floor behind
+   the item (lying on its side, the tissue box looked like a hollow ring and drew grasps
+   on its "walls" that landed on its side).
 
 The cache lives in `$PICKFIRST_CACHE`, else `$XDG_CACHE_HOME/pickfirst`, else
 `~/.cache/pickfirst`, in a folder named by `PREP_VERSION` and a hash of the item's
@@ -39,6 +45,7 @@ import cv2
 import numpy as np
 
 from sim.arc_items import CYLINDER_PROXIES, ItemError, ItemInfo
+from sim.hull import HullError, convex_hull, inset
 from sim.meshes import (
     MeshError,
     bake_atlas,
@@ -49,12 +56,13 @@ from sim.meshes import (
     read_obj,
     outward,
     transformed,
+    with_untextured,
     write_obj,
 )
 from sim.pb import p
 
 #: Bump when what `prepare` writes changes: old caches are then ignored.
-PREP_VERSION = 7
+PREP_VERSION = 8
 #: Faces kept of a scanned mesh (the scans have 1,500 to 24,000).
 MAX_FACES = 2500
 #: Side of each material's tile in the texture atlas, pixels (the scans' frames are 640x480).
@@ -64,6 +72,9 @@ ATLAS_TILE = (480, 360)
 #: does not have, and an opened jaw's finger stayed hooked in one. Irregular items
 #: (deformable, other: scissors, spoons, a brush) keep V-HACD's decomposition.
 CONVEX_TYPES = frozenset({"box", "book", "clamshell", "wrapped", "cylinder"})
+#: How far (metres, along its vertex normals) each collision hull sits inside the scan in
+#: the visual: where the scan lies within this of the hull, the scan's texture shows.
+BACKING_INSET = 0.003
 #: Product photo as a proxy's texture, pixels.
 PROXY_TEXTURE = 256
 #: V-HACD settings: at most 16 hulls (depth 4) of 32 vertices each keep contacts cheap:
@@ -146,9 +157,11 @@ def _build(item: ItemInfo, out: Path) -> None:
             shell = str(out / "scan.obj")
             write_obj(scan, shell)
             _convex_decomposition(shell, files.collision, str(out / "vhacd.log"))
+            hulls = _hull_points(files.collision)
         else:  # one mesh: pybullet collides a moving body with its convex hull
             write_obj(scan, files.collision)
-        mesh, texture = _baked(item, outward(scan))
+            hulls = [scan.vertices[np.unique(scan.faces)]]
+        mesh, texture = _baked(item, _backed(outward(scan), hulls))
     else:
         mesh, texture = _proxy_visual(item)
         write_obj(mesh, files.collision)
@@ -169,6 +182,32 @@ def _scanned_mesh(item: ItemInfo):
     scale = max(item.dimensions) / float(np.max(hi - lo))
     mesh = transformed(mesh, scale, -(lo + hi) / 2)
     return decimate(mesh, MAX_FACES)
+
+
+def _hull_points(obj_file: str) -> list[np.ndarray]:
+    """The vertices of each object (`o` line) of V-HACD's output, one array per hull."""
+    hulls: list[list[list[float]]] = [[]]
+    with open(obj_file) as f:
+        for line in f:
+            if line.startswith("o ") and hulls[-1]:
+                hulls.append([])
+            elif line.startswith("v "):
+                hulls[-1].append([float(x) for x in line.split()[1:4]])
+    return [np.asarray(h) for h in hulls if len(h) >= 4]
+
+
+def _backed(mesh, hulls: list[np.ndarray]):
+    """The visual mesh with each collision hull, `BACKING_INSET` inwards, behind it."""
+    for points in hulls:
+        try:
+            faces = convex_hull(points)
+        except HullError:  # a flat hull has no inside to show
+            continue
+        used = np.unique(faces)
+        remap = np.full(len(points), -1, dtype=np.int64)
+        remap[used] = np.arange(len(used))
+        mesh = with_untextured(mesh, inset(points, faces, BACKING_INSET)[used], remap[faces])
+    return mesh
 
 
 def _baked(item: ItemInfo, mesh):

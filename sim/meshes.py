@@ -232,6 +232,20 @@ def transformed(mesh: TexturedMesh, scale: float, offset: np.ndarray) -> Texture
                         mesh.face_material, mesh.materials, dict(mesh.textures))
 
 
+def with_untextured(mesh: TexturedMesh, vertices: np.ndarray, faces: np.ndarray) -> TexturedMesh:
+    """`mesh` and more triangles (`faces` index `vertices`) that no camera saw: their
+    texture coordinates are "none" (-1), so `bake_atlas` gives them the fallback colour."""
+    base = len(mesh.vertices)
+    none = len(mesh.uvs)
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    return TexturedMesh(np.vstack([mesh.vertices, np.asarray(vertices, dtype=np.float64).reshape(-1, 3)]),
+                        np.vstack([mesh.uvs, [[-1.0, -1.0]]]),
+                        np.vstack([mesh.faces, faces + base]),
+                        np.vstack([mesh.face_uvs, np.full_like(faces, none)]),
+                        np.concatenate([mesh.face_material, np.zeros(len(faces), dtype=mesh.face_material.dtype)]),
+                        list(mesh.materials), dict(mesh.textures))
+
+
 def outward(mesh: TexturedMesh, weld: float = 1e-5) -> TexturedMesh:
     """`mesh` with its faces wound outwards (counter-clockwise seen from outside), which
     is what pybullet's renderer draws: it culls faces seen from behind.

@@ -202,3 +202,34 @@ def test_an_item_lying_as_it_was_scanned_shows_its_top_to_the_cameras(name):
         assert top - np.percentile(seen[2], 95) < 0.01
     finally:
         world.close()
+
+
+@pytest.mark.parametrize("name", ["tissue_box", "flashlight"])
+def test_where_a_scan_has_holes_the_cameras_see_the_solid_physics_has(name):
+    """The turntable scans miss sides (the tissue box's, the flashlight's ends) where pybullet
+    collides a solid hull: lying on such a side, the tissue box looked like a hollow ring
+    to the cameras and drew grasps on its "walls" that landed on its side. Rays from all
+    round aimed at the item's centre meet its visual no deeper than its collision shape
+    (before: 43 % and 53 % of them more than 1 cm deeper)."""
+    prepared = prepare(read_items().get(name))
+    client = p.connect(p.DIRECT)
+    try:
+        visual = p.createMultiBody(0, p.createCollisionShape(p.GEOM_MESH, fileName=prepared.visual,
+                                                             flags=p.GEOM_FORCE_CONCAVE_TRIMESH,
+                                                             physicsClientId=client), physicsClientId=client)
+        solid = p.createMultiBody(0, p.createCollisionShape(p.GEOM_MESH, fileName=prepared.collision,
+                                                            physicsClientId=client),
+                                  basePosition=(2.0, 0.0, 0.0), physicsClientId=client)
+        n = 300
+        k = np.arange(n) + 0.5
+        polar, turn = np.arccos(1 - 2 * k / n), np.pi * (1 + 5 ** 0.5) * k  # evenly round a sphere
+        starts = 0.5 * np.stack([np.cos(turn) * np.sin(polar), np.sin(turn) * np.sin(polar), np.cos(polar)], 1)
+
+        def depth(body, offset):
+            hits = p.rayTestBatch((starts + offset).tolist(), [list(offset)] * n, physicsClientId=client)
+            return np.array([h[2] if h[0] == body else 1.0 for h in hits]) * 0.5
+
+        deeper = depth(visual, (0.0, 0.0, 0.0)) - depth(solid, (2.0, 0.0, 0.0))
+        assert np.mean(deeper > 0.01) < 0.05
+    finally:
+        p.disconnect(client)
