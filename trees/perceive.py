@@ -15,7 +15,7 @@ from perception.suction import suction_affordance, suction_proposals
 from perception.suction_quality import seal_quality
 from perception.surface_colour import patch_colour
 from perception.target_prior import target_histogram, target_likelihood
-from perception.types import Bounds, CameraView, GraspProposal
+from perception.types import GRASP_DOWN, Bounds, CameraView, GraspProposal
 from trees.base import TaskBehaviour
 from trees.checks import reconcile_source, still_in_source
 from trees.motion import above
@@ -229,17 +229,21 @@ class ProposeGrasps(TaskBehaviour):
         motion = self.task.motion_settings()
         clear = flush_sweep_clear(self.bb.heightmap, grasps, motion.jaw_stroke, wall_margin=WALL_MARGIN,
                                   slot=FLUSH_SLOT, finger_width=finger)
-        proposals = list(self.bb.proposals) + clear
-        doubtful = [g for g in grasps if not any(g is c for c in clear)]
+        # a grasp down the jaws cannot open `grasp_margin` wider than has no room for the fingers to land beside
+        # the object (in the 8-seed stow at da63c6c, 23 of 90 such grasps held, 26 of 32 narrower ones)
+        tight = [g for g in clear if g.primitive == GRASP_DOWN and g.width + motion.grasp_margin > motion.jaw_stroke + 1e-6]
+        fitting = [g for g in clear if not any(g is t for t in tight)]
+        proposals = list(self.bb.proposals) + fitting
+        doubtful = [g for g in grasps if not any(g is c for c in clear)] + tight
         planner = self.task.planner
         last_resort = bool(doubtful) and all(planner.suppressed(p) for p in proposals)
         if last_resort:
-            # everything else has failed here (a porous object leaning on a wall): a flush grasp whose
-            # finger may find no slot is better than giving the object up
+            # everything else has failed here (a porous object leaning on a wall, a bag as wide as the jaws):
+            # a flush grasp whose finger may find no slot, or a grasp without room, beats giving the object up
             proposals += [dataclasses.replace(g, score=g.score * DOUBTFUL_SCORE) for g in doubtful]
         self.bb.proposals = sorted(proposals, key=lambda p: -p.score)
-        self.feedback_message = (f"{len(clear)} grasp proposals"
-                                 + (f", {len(doubtful)} doubtful flush grasps as a last resort" if last_resort else ""))
+        self.feedback_message = (f"{len(fitting)} grasp proposals"
+                                 + (f", {len(doubtful)} doubtful grasps as a last resort" if last_resort else ""))
         return Status.SUCCESS
 
 

@@ -188,19 +188,32 @@ def test_alternatives_a_failed_grasp_may_have_disturbed_wait_for_a_new_capture(s
     assert not task.planner.suppressed(proposals[1])
 
 
-def test_flush_grasps_the_slot_check_refused_come_back_only_when_nothing_else_is_left(scripted):
-    from perception.types import FLUSH_GRASP, Bounds, Heightmap
-    from trees.perceive import DOUBTFUL_SCORE, ProposeGrasps
-
+def with_jaws(scripted):
+    """A scripted task whose cell has a suction cup's arm and jaws that close on nothing."""
     task, _ = scripted()
     two_tools = type("TwoToolArm", (type(task.cell.arm),), {"_tools": lambda self: ("suction", "gripper")})
     task.cell = Cell({"arm": two_tools(), "gripper": ClosesOnNothing()}, task.cell.locations,
                      task.cell.recognition)
     task.cell.start()
+    return task
+
+
+def tote_heightmap(height: np.ndarray):
+    """The 0.6 x 0.4 m tote at 2 mm cells, with these heights."""
+    from perception.types import Bounds, Heightmap
+    h = np.asarray(height, np.float32)
+    return Heightmap(np.zeros((*h.shape, 3), np.uint8), h, h > 0, np.ones(h.shape, bool), np.zeros(h.shape, bool),
+                     Bounds((-0.3, 0.3), (-0.2, 0.2), (0.0, 0.12)), 0.002)
+
+
+def test_flush_grasps_the_slot_check_refused_come_back_only_when_nothing_else_is_left(scripted):
+    from perception.types import FLUSH_GRASP
+    from trees.perceive import DOUBTFUL_SCORE, ProposeGrasps
+
+    task = with_jaws(scripted)
     h = np.zeros((200, 300), np.float32)
     h[80:110, 286:300] = 0.06  # leaning on the +x wall: no slot for the wall-side finger
-    hm = Heightmap(np.zeros((200, 300, 3), np.uint8), h, h > 0, np.ones(h.shape, bool), np.zeros(h.shape, bool),
-                   Bounds((-0.3, 0.3), (-0.2, 0.2), (0.0, 0.12)), 0.002)
+    hm = tote_heightmap(h)
     elsewhere = prop(-0.2, 0.1, 0.5)
     behaviour = ProposeGrasps()
     assert run(behaviour, task, heightmap=hm, proposals=[elsewhere]) is Status.SUCCESS
@@ -210,6 +223,29 @@ def test_flush_grasps_the_slot_check_refused_come_back_only_when_nothing_else_is
     flush = [p for p in read("proposals") if p.primitive == FLUSH_GRASP]
     assert flush and all(p.position[0] > 0.25 for p in flush)
     assert max(p.score for p in flush) <= DOUBTFUL_SCORE
+
+
+def test_grasps_the_jaws_cannot_open_wider_around_wait_until_nothing_else_is_left(scripted):
+    """An object nearly as wide as the stroke (a bag of marbles against 11 cm jaws): the
+    fingers have no room to land beside it and close on its top. Such grasps are tried
+    only once everything else has failed."""
+    from trees.perceive import DOUBTFUL_SCORE, ProposeGrasps
+
+    task = with_jaws(scripted)
+    h = np.zeros((200, 300), np.float32)
+    h[60:140, 40:92] = 0.08  # 10.4 cm across x, 16 cm along y: fits only the 11 cm opening, the full stroke
+    h[60:140, 200:225] = 0.06  # 5 cm across: fits 7 cm, with room to spare
+    hm = tote_heightmap(h)
+    assert run(ProposeGrasps(), task, heightmap=hm, proposals=[]) is Status.SUCCESS
+    first = [p for p in read("proposals") if p.primitive == GRASP_DOWN]
+    assert first and all(p.position[0] > 0.05 for p in first)  # the narrow box only
+    assert all(p.width + task.motion.grasp_margin <= 0.11 + 1e-6 for p in first)
+    for p in first:
+        task.planner.record(p, False, "closed on nothing")
+    assert run(ProposeGrasps(), task, heightmap=hm, proposals=[]) is Status.SUCCESS
+    wide = [p for p in read("proposals") if p.primitive == GRASP_DOWN and not task.planner.suppressed(p)]
+    assert wide and all(p.position[0] < -0.1 for p in wide)  # now the wide one, as a last resort
+    assert max(p.score for p in wide) <= DOUBTFUL_SCORE
 
 
 @pytest.mark.parametrize("tote_now, dropped", [(1000.0, False), (800.0, True)])
