@@ -23,6 +23,7 @@ Every decision carries an explanation for the trace (scores, gammas, suppression
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -34,6 +35,7 @@ from perception.surface_colour import same_colour
 
 GRASP_PRIMITIVES = ("grasp-down", "flush-grasp")
 SUCTION_PRIMITIVES = ("suction-down", "suction-side")
+PLACE_GRID = (3, 2)  # drop points across and along a bin
 LEAK = "leak"  # the reason of a suction attempt with contact and partial vacuum, but no seal
 
 
@@ -71,6 +73,7 @@ class Planner:
         self.rejected: list[Attempt] = []  # proposals refused without moving (unsafe approach)
         self.leaky_colours: list[np.ndarray] = []  # Lab colours of surfaces a suction attempt leaked on
         self._placements: dict[str, int] = {}
+        self._pile_tops: dict[str, dict[int, float]] = {}  # bin -> drop point -> z where the last drop touched
 
     # -- picking --------------------------------------------------------------------
     def suppressed(self, proposal: Any) -> bool:
@@ -184,13 +187,13 @@ class Planner:
         return min(storage, key=lambda name: (self._placements.get(name, 0), list(storage).index(name)))
 
     def place_spot(self, center: Sequence[float], size: Sequence[float], index: int | None = None) -> np.ndarray:
-        """A drop point in a bin: cycle over a 3 x 2 grid so objects don't pile up.
+        """Drop point `index` of a bin's 3 x 2 grid (`PLACE_GRID`; `place_index` says which).
 
         The grid spans the middle half of the bin (its outer spots a quarter of the bin
         from the walls): a large object hanging off the jaws then clears the walls.
         """
         n = index if index is not None else 0
-        cols, rows = 3, 2
+        cols, rows = PLACE_GRID
         i, j = n % cols, (n // cols) % rows
         x = center[0] + (i - (cols - 1) / 2) * size[0] / (2 * (cols - 1))
         y = center[1] + (j - (rows - 1) / 2) * size[1] / (2 * (rows - 1))
@@ -201,3 +204,18 @@ class Planner:
         before = self._placements.get(bin_name, 0)
         self._placements[bin_name] = before + 1
         return before
+
+    def place_index(self, bin_name: str) -> int:
+        """Note a placement in `bin_name`; returns which drop point to use: one nothing was
+        dropped on yet (in turn), else the one whose last drop touched lowest. A pile that
+        grows over the walls sheds what lands on it (a glass released on a pile 19 cm high
+        in a bin of 12 cm walls rolled out of it), and objects differ in size, so taking
+        the drop points in turn piled some spots high and left others low."""
+        n = self.placed(bin_name)
+        tops = self._pile_tops.get(bin_name, {})
+        count = PLACE_GRID[0] * PLACE_GRID[1]
+        return min(range(count), key=lambda i: (tops.get(i, -math.inf), (i - n) % count))
+
+    def note_pile_top(self, bin_name: str, index: int, z: float) -> None:
+        """Where (z, metres) the tool touched when it let go at drop point `index`."""
+        self._pile_tops.setdefault(bin_name, {})[index] = float(z)

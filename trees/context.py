@@ -42,6 +42,10 @@ class PlannerLike(Protocol):
 
     def placed(self, bin_name: str) -> int: ...
 
+    def place_index(self, bin_name: str) -> int: ...
+
+    def note_pile_top(self, bin_name: str, index: int, z: float) -> None: ...
+
 
 class GoalLike(Protocol):
     """executive.goals.StowGoal / PickGoal: what the task wants."""

@@ -36,7 +36,8 @@ class PlaceInStorage(TaskBehaviour):
         loc = cell.locations[bin_name]
         scale = cell.scale_of(bin_name)
         before = (yield from self.weigh(scale)) if scale is not None else None
-        spot = planner.place_spot(loc.center, loc.size, planner.placed(bin_name))
+        index = planner.place_index(bin_name)
+        spot = planner.place_spot(loc.center, loc.size, index)
         yield from carry_over(cell, spot, motion)
         if not holding(cell):  # lost on the way here: nothing to place, and the tracker must know
             self.feedback_message = yield from report_drop(self, name, where="on the way to the destination",
@@ -48,6 +49,7 @@ class PlaceInStorage(TaskBehaviour):
             change = []
             down = yield from lower_and_release(cell, spot, motion,
                                                 released=lambda: change.append(self._moved(tracked, bin_name)))
+            planner.note_pile_top(bin_name, index, float(down.pose.xyz[2]))
             after = None if before is None else (yield from self.weigh(scale))
             gained = None if after is None else (after - before) / 1000.0
             if after is not None and self.task.state is not None:

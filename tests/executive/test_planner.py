@@ -97,6 +97,22 @@ def test_bins_fill_evenly_and_spots_cycle():
         pl.choose_bin([])
 
 
+def test_drop_points_are_each_used_once_then_the_lowest_pile_gets_the_next():
+    pl = planner()
+    tops = [0.05, 0.20, 0.06, 0.10, 0.03, 0.08]  # where the tool touched at each drop point
+    first = []
+    for z in tops:
+        index = pl.place_index("a")
+        first.append(index)
+        pl.note_pile_top("a", index, z)
+    assert first == [0, 1, 2, 3, 4, 5]  # in turn while some drop point is still unused
+    assert pl.place_index("a") == 4  # the lowest pile
+    pl.note_pile_top("a", 4, 0.25)  # ...now the highest
+    assert pl.place_index("a") == 0
+    assert pl.place_index("b") == 0  # each bin keeps its own piles
+    assert pl.choose_bin(["a", "b"]) == "b"  # and the count that fills bins evenly
+
+
 def test_suction_first_then_grasps_at_full_weight():
     clock = ManualClock()
     pl = Planner(PlannerConfig(), clock)
