@@ -202,6 +202,9 @@ class ProposeGrasps(TaskBehaviour):
     with a trained grasp FCN in the task (`[perception] grasp = "fcn"`) it scores the
     grasps the geometry can make.
 
+    Grasps the jaws cannot make well are held back as a last resort, at half their score,
+    for when every other proposal is suppressed: flush grasps whose sweep or slot check
+    fails, and grasps down whose opening leaves the fingers less than `grasp_margin`.
     Only in a cell that has jaws and an arm that can use them; always SUCCESS (a scene
     without a grasp still has its suction proposals).
     """
@@ -231,7 +234,8 @@ class ProposeGrasps(TaskBehaviour):
                                   slot=FLUSH_SLOT, finger_width=finger)
         # a grasp down the jaws cannot open `grasp_margin` wider than has no room for the fingers to land beside
         # the object (in the 8-seed stow at da63c6c, 23 of 90 such grasps held, 26 of 32 narrower ones)
-        tight = [g for g in clear if g.primitive == GRASP_DOWN and g.width + motion.grasp_margin > motion.jaw_stroke + 1e-6]
+        room = motion.jaw_stroke + 1e-6 - motion.grasp_margin
+        tight = [g for g in clear if g.primitive == GRASP_DOWN and g.width > room]
         fitting = [g for g in clear if not any(g is t for t in tight)]
         proposals = list(self.bb.proposals) + fitting
         doubtful = [g for g in grasps if not any(g is c for c in clear)] + tight
