@@ -128,3 +128,11 @@ def test_a_source_that_lost_more_than_arrived_had_another_object_leave_it(placin
     assert dict(events)["unseen_change"] == {"location": "tote", "change_g": -200.0, "item": "unknown"}
     task, events, _ = placing(seen("mug", 0.9, measured=0.36), arrives_g=350.0)  # scale noise: nothing else left
     assert "unseen_change" not in kinds(events) and task.state.snapshot()["tote"] == ["unknown"]
+
+
+def test_the_planner_is_told_how_high_the_drop_touched(placing):
+    """The next drop goes to the lowest pile: the planner must know where this one touched."""
+    task, events, _ = placing(seen("cup", 0.9), arrives_g=200.0)
+    for _ in range(5):  # the bin's other five drop points, each lower than the first drop touched
+        task.planner.note_pile_top("bin-a", task.planner.place_index("bin-a"), -1.0)
+    assert task.planner.place_index("bin-a") != 0  # drop point 0 is known, and higher
