@@ -51,6 +51,18 @@ def weigh_source_against_before(behaviour: TaskBehaviour):
     return now, abs(before - now) <= behaviour.task.policy.back_in_source_g
 
 
+def assume_source_as_before(behaviour: TaskBehaviour) -> None:
+    """The source scale gave no reading after an object was let go over the source or lost
+    from the tool, and the tree goes on as if the source held what it did before the pick:
+    its reading then is what the next capture's reading is checked against
+    (`reconcile_source`), so that an object that went elsewhere unweighed (the marbles,
+    carried out on top of a double pick whose put-back the scale could not confirm) is
+    found missing there instead of listed in the source for good."""
+    before = behaviour.read("source_grams_before")
+    if before is not None:
+        note_source_reading(behaviour, before)
+
+
 def note_source_reading(behaviour: TaskBehaviour, grams: float | None) -> None:
     """The source scale's reading once the tree has accounted for what it did there (None:
     the source may have changed unweighed). `reconcile_source` compares the next capture's
@@ -145,6 +157,8 @@ def check_source_after_release(behaviour: TaskBehaviour, where: str):
     _, back = yield from weigh_source_against_before(behaviour)
     if back is False:
         yield from report_drop(behaviour, None, where=where)
+    elif back is None:
+        assume_source_as_before(behaviour)
 
 
 def put_back_and_check(behaviour: TaskBehaviour, reason: str, where: str, **event):
@@ -166,6 +180,8 @@ def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, 
     source = behaviour.source()
     by_weight = False
     now, back = yield from weigh_source_against_before(behaviour)
+    if back is None:  # unweighed: the tracker keeps it in the source, the next capture checks that
+        assume_source_as_before(behaviour)
     if back is False:
         lost_kg = (behaviour.read("source_grams_before") - now) / 1000.0
         if name is None and name_by_weight:

@@ -321,3 +321,22 @@ def test_a_source_the_cameras_call_empty_says_what_its_scale_and_the_tracker_sti
     write(source_empty=True, source_grams_before=grams_now)
     check = SourceEmpty("source empty?")
     assert tick(check, task) is Status.SUCCESS and check.feedback_message == says
+
+
+def test_a_put_back_the_scale_cannot_confirm_is_checked_at_the_next_capture(cell_with_scale):
+    """A double pick put back while the tote scale times out twice: the tracker keeps the
+    cup in the tote, as if all were back. It was not (it fell outside on the way up): the
+    next capture's reading, 200 g short of the one before the pick, takes it out."""
+    task, events = cell_with_scale(800.0)
+    task.masses = {"cup": 0.2, "mug": 0.35}
+    task.cell.suction.on()
+    write(recognition=RecognitionResult("mug", 0.9, [("mug", 0.9)], measured_mass=0.55, double_pick=True),
+          source_grams_before=1000.0)
+    _failing_scale(task, failures=2)
+    assert tick(SinglePick(), task) is Status.FAILURE
+    assert [k for k, _ in events] == ["put_back", "fault", "recovery", "fault", "recovery"]
+    assert task.state.snapshot()["tote"] == ["cup"]  # unweighed: assumed back
+    del events[:]
+    assert tick(WeighAndReconcile(), task) is Status.SUCCESS
+    assert events == [("unseen_change", {"location": "tote", "change_g": -200.0, "item": "cup"})]
+    assert task.state.snapshot()["tote"] == []
