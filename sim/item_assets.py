@@ -203,10 +203,8 @@ def _backed(mesh, hulls: list[np.ndarray]):
             faces = convex_hull(points)
         except HullError:  # a flat hull has no inside to show
             continue
-        used = np.unique(faces)
-        remap = np.full(len(points), -1, dtype=np.int64)
-        remap[used] = np.arange(len(used))
-        mesh = with_untextured(mesh, inset(points, faces, BACKING_INSET)[used], remap[faces])
+        # points inside the hull stay in the mesh unused: write_obj writes only the vertices faces use
+        mesh = with_untextured(mesh, inset(points, faces, BACKING_INSET), faces)
     return mesh
 
 
