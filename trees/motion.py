@@ -6,20 +6,38 @@ import numpy as np
 from hal.types import Pose
 
 DOWN = np.array([0.0, 0.0, -1.0])
+DOWN_ORIENTATION = (1.0, 0.0, 0.0, 0.0)  # the tool pointing down: half a turn about x
 
 
 def orientation_for_axis(axis: np.ndarray) -> tuple[float, float, float, float]:
-    """Quaternion (x, y, z, w) turning the tool's +z onto `axis` (the approach direction)."""
+    """Quaternion (x, y, z, w) turning the tool's +z onto `axis` (the approach direction):
+    the tool pointing down (`DOWN_ORIENTATION`) tilted the shortest way onto `axis`.
+
+    Measured from pointing down, an approach a little off vertical is a little turn from
+    the travel pose, whichever way it leans, so turning to point down on the way up only
+    levels what the cup holds. (Measured from the tool's +z, an axis leaning towards +-x is
+    half a turn about z away from pointing down: the rise would spin the held object about
+    the cup through its neighbours.)"""
     a = np.asarray(axis, dtype=float)
     a = a / np.linalg.norm(a)
-    z = np.array([0.0, 0.0, 1.0])
-    c = float(np.dot(z, a))
-    if c < -1.0 + 1e-9:  # straight down: half a turn about x
-        return (1.0, 0.0, 0.0, 0.0)
-    v = np.cross(z, a)
-    q = np.array([v[0], v[1], v[2], 1.0 + c])
-    q /= np.linalg.norm(q)
-    return tuple(float(x) for x in q)  # type: ignore[return-value]
+    c = float(np.dot(DOWN, a))
+    if c < -1.0 + 1e-9:  # straight up: half a turn from down, about y
+        tilt = np.array([0.0, 1.0, 0.0, 0.0])
+    else:
+        v = np.cross(DOWN, a)
+        tilt = np.array([v[0], v[1], v[2], 1.0 + c])
+        tilt /= np.linalg.norm(tilt)
+    return _product(tilt, DOWN_ORIENTATION)
+
+
+def _product(q1, q2) -> tuple[float, float, float, float]:
+    """Hamilton product q1 q2 of quaternions (x, y, z, w): q2 first, then q1."""
+    x1, y1, z1, w1 = (float(v) for v in q1)
+    x2, y2, z2, w2 = (float(v) for v in q2)
+    return (w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2)
 
 
 def tool_axis(orientation) -> np.ndarray:
@@ -43,9 +61,4 @@ def above(point: np.ndarray, z: float, axis: np.ndarray = DOWN) -> Pose:
 
 def turned_about_z(orientation, angle: float) -> tuple[float, float, float, float]:
     """`orientation` (x, y, z, w) turned by `angle` radians about the world's z axis."""
-    x1, y1, z1, w1 = 0.0, 0.0, float(np.sin(angle / 2)), float(np.cos(angle / 2))
-    x2, y2, z2, w2 = (float(v) for v in orientation)
-    return (w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2)
+    return _product((0.0, 0.0, float(np.sin(angle / 2)), float(np.cos(angle / 2))), orientation)
