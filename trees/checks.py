@@ -13,6 +13,7 @@ from __future__ import annotations
 from py_trees.common import Status
 
 from trees.base import TaskBehaviour
+from trees.by_weight import entries_by_weight
 from trees.tools import holding, put_back, rise_to_travel_height, stop_holding
 
 
@@ -78,52 +79,76 @@ def note_source_reading(behaviour: TaskBehaviour, grams: float | None) -> None:
 
 def reconcile_source(behaviour: TaskBehaviour, grams: float | None):
     """The source scale at a capture against the reading the tree last accounted for: more
-    than `policy.back_in_source_g` lost means an object left the source unseen (a failed
-    grasp pushed it over the wall, a carried object knocked it out); more gained, one came
-    in unseen. The tracker is told as for a drop: an unidentified entry (or the one item
-    listed there whose weight matches) moves to the location whose scale changed by that
-    weight, or leaves the source for no location; a gain adds an unidentified entry, taken
-    from the location whose scale lost it. An `unseen_change` event says so. A routine."""
-    task, source = behaviour.task, behaviour.source()
-    state = task.state
-    last = state.weighed.get(source) if state is not None else None
-    note_source_reading(behaviour, grams)
+    than `policy.back_in_source_g` lost means objects left the source unseen (a failed
+    grasp pushed one over the wall, a carried object knocked one out or carried riders
+    out); more gained, one came in unseen. The tracker is told as for a drop: the entries
+    whose weights add up to the loss (`what_left`) move to the location whose scale gained
+    it, or leave the source for no location; a gain adds an unidentified entry, taken from
+    the location whose scale lost it. An `unseen_change` event says so. A routine."""
+    yield from reconcile_location(behaviour, behaviour.source(), grams)
+
+
+def reconcile_location(behaviour: TaskBehaviour, location: str, grams: float | None, gains: bool = True):
+    """`location`'s scale reading `grams` against the one the tree last noted there, as
+    `reconcile_source` says; with `gains` False only a loss is accounted (a storage bin
+    weighed before a placement: what came into it unseen came from the source, whose next
+    capture accounts for it). The reading is noted either way. A routine."""
+    task, state = behaviour.task, behaviour.task.state
+    last = state.weighed.get(location) if state is not None else None
+    if state is not None:
+        if grams is None:
+            state.forget_reading(location)
+        else:
+            state.note_reading(location, grams / 1000.0)
     if last is None or grams is None:
         return
     change_kg = grams / 1000.0 - last
-    if abs(change_kg) * 1000.0 <= task.policy.back_in_source_g:
+    if abs(change_kg) * 1000.0 <= task.policy.back_in_source_g or (change_kg > 0 and not gains):
         return
-    yield from account_unseen_change(behaviour, change_kg)
+    yield from account_unseen_change(behaviour, change_kg, location)
 
 
-def account_unseen_change(behaviour: TaskBehaviour, change_kg: float):
-    """The source changed by `change_kg` that no pick, put-back or drop explains (negative:
-    lost): tell the tracker, as `reconcile_source` says, and emit an `unseen_change` event.
-    A routine."""
+def account_unseen_change(behaviour: TaskBehaviour, change_kg: float, location: str | None = None):
+    """`location` (the source by default) changed by `change_kg` that no pick, put-back or
+    drop explains (negative: lost): tell the tracker, as `reconcile_source` says, and emit
+    an `unseen_change` event. A routine."""
     with behaviour.task.critical():  # the tracker is told all of it or none
-        yield from _account_unseen_change(behaviour, change_kg)
+        yield from _account_unseen_change(behaviour, change_kg, location or behaviour.source())
 
 
-def _account_unseen_change(behaviour: TaskBehaviour, change_kg: float):
-    task, source = behaviour.task, behaviour.source()
+def _account_unseen_change(behaviour: TaskBehaviour, change_kg: float, location: str):
+    task = behaviour.task
     state, now = task.state, task.clock.now()
-    state.touch(source, now)
-    other = yield from landed_in(behaviour, -change_kg)  # the bin that gained what was lost, or lost what came
+    state.touch(location, now)
+    other = yield from landed_in(behaviour, -change_kg, besides=location)  # gained what was lost, or lost what came
     if change_kg < 0:
-        entry = _listed_by_weight(behaviour, source, -change_kg)
-        if state.may_hold(source, entry):
+        entries = [e for e in what_left(behaviour, location, -change_kg) if state.may_hold(location, e)]
+        for entry in entries:
             if other is not None:
-                state.move(entry, source, other, now)
+                state.move(entry, location, other, now)
             else:
-                state.remove(source, entry, now)
+                state.remove(location, entry, now)
     else:
-        entry = _listed_by_weight(behaviour, other, change_kg) if other is not None else state.UNKNOWN
-        if other is not None and state.may_hold(other, entry):
-            state.move(entry, other, source, now)
+        entries = [_listed_by_weight(behaviour, other, change_kg) if other is not None else state.UNKNOWN]
+        if other is not None and state.may_hold(other, entries[0]):
+            state.move(entries[0], other, location, now)
         else:
-            state.add(source, entry, now)
-    task.emit("unseen_change", location=source, change_g=round(change_kg * 1000.0, 1), item=entry,
+            state.add(location, entries[0], now)
+    said = {"item": entries[0]} if len(entries) == 1 else {"items": entries}
+    task.emit("unseen_change", location=location, change_g=round(change_kg * 1000.0, 1), **said,
               **({"other": other} if other is not None else {}))
+
+
+def what_left(behaviour: TaskBehaviour, location: str, lost_kg: float) -> list[str]:
+    """The tracker entries of `location` that `lost_kg` leaving it most simply is
+    (`trees.by_weight.entries_by_weight`: the fewest objects whose catalog weights add up
+    to it within `policy.by_weight_kg`; an unidentified entry may be any catalog item the
+    tracker has nowhere by name)."""
+    task = behaviour.task
+    state = task.state
+    nowhere = [m for n, m in task.masses.items() if state.where(n) is None]
+    return entries_by_weight(state.contents.get(location, []), task.masses, nowhere, lost_kg,
+                             task.policy.by_weight_kg)
 
 
 def _listed_by_weight(behaviour: TaskBehaviour, location: str, kg: float) -> str:
@@ -212,14 +237,14 @@ def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, 
     return f"object dropped in transfer: {told}" + (f" ({name}, by weight)" if name and by_weight else "")
 
 
-def landed_in(behaviour: TaskBehaviour, mass: float):
-    """The other location whose scale reads `mass` kg more than the tracker expects there
-    (`StateTracker.baseline_kg`: a bin holding an unidentified object is judged against its
-    last reading) (a routine)."""
+def landed_in(behaviour: TaskBehaviour, mass: float, besides: str | None = None):
+    """The location other than the source (and `besides`) whose scale reads `mass` kg more
+    than the tracker expects there (`StateTracker.baseline_kg`: a bin holding an
+    unidentified object is judged against its last reading) (a routine)."""
     task = behaviour.task
     for loc in task.cell.locations:
         scale = task.cell.scale_of(loc)
-        expected = task.state.baseline_kg(loc) if loc != behaviour.source() else None
+        expected = task.state.baseline_kg(loc) if loc not in (behaviour.source(), besides) else None
         if scale is None or expected is None:
             continue
         grams = yield from behaviour.weigh(scale)

@@ -5,7 +5,8 @@ from py_trees.common import Status
 
 from perception.recognition import identify
 from trees.base import TaskBehaviour
-from trees.checks import account_unseen_change, landed_in, report_drop, weigh_source_against_before
+from trees.checks import (account_unseen_change, landed_in, reconcile_location, report_drop,
+                          weigh_source_against_before)
 from trees.tools import carry_over, holding, lower_and_release
 
 
@@ -20,7 +21,10 @@ class PlaceInStorage(TaskBehaviour):
     unsure or unweighed recognition lacked); a name the destination's gain contradicts
     (by more than `policy.recheck_gain_kg`: a bad source weight) is decided again that way. An
     object the destination's scale did not gain at all is not there: the scales say
-    whether it fell back into the source or into another bin, or left the cell.
+    whether it fell back into the source or into another bin, or left the cell. The
+    destination weighed before the placement is checked against its reading after the
+    last one: what it lost since (an object on a tall pile that slid over the wall) leaves
+    the tracker (`trees.checks.reconcile_location`).
     """
 
     READS = ("recognition", "source_grams_before")
@@ -36,6 +40,8 @@ class PlaceInStorage(TaskBehaviour):
         loc = cell.locations[bin_name]
         scale = cell.scale_of(bin_name)
         before = (yield from self.weigh(scale)) if scale is not None else None
+        if scale is not None:  # something that fell out of it since the last placement leaves the tracker
+            yield from reconcile_location(self, bin_name, before, gains=False)
         index = planner.place_index(bin_name)
         spot = planner.place_spot(loc.center, loc.size, index)
         yield from carry_over(cell, spot, motion)
@@ -52,8 +58,11 @@ class PlaceInStorage(TaskBehaviour):
             planner.note_pile_top(bin_name, index, float(down.pose.xyz[2]))
             after = None if before is None else (yield from self.weigh(scale))
             gained = None if after is None else (after - before) / 1000.0
-            if after is not None and self.task.state is not None:
-                self.task.state.note_reading(bin_name, after / 1000.0)
+            if self.task.state is not None:  # what the next placement's reading is checked against
+                if after is not None:
+                    self.task.state.note_reading(bin_name, after / 1000.0)
+                else:
+                    self.task.state.forget_reading(bin_name)
         expected = self.task.masses.get(name) if name else None
         confirmed = gained is None or expected is None or gained >= self.task.policy.place_confirm_fraction * expected
         self.bb.placed = {"bin": bin_name, "name": name, "gained_kg": gained, "confirmed": confirmed}

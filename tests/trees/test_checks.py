@@ -340,3 +340,13 @@ def test_a_put_back_the_scale_cannot_confirm_is_checked_at_the_next_capture(cell
     assert tick(WeighAndReconcile(), task) is Status.SUCCESS
     assert events == [("unseen_change", {"location": "tote", "change_g": -200.0, "item": "cup"})]
     assert task.state.snapshot()["tote"] == []
+
+
+def test_two_objects_that_left_the_tote_unseen_take_two_entries_with_them(stow_tote):
+    """A lifted object carried two riders over the wall: the tote is 746 g short, which no
+    one item weighs but the socks and the foil together do; the tracker lists two fewer."""
+    task, events = stow_tote(254.0)
+    task.masses = {"socks": 0.356, "foil": 0.39, "cup": 0.2, "brick": 0.9}
+    assert tick(WeighAndReconcile(), task) is Status.SUCCESS
+    assert task.state.snapshot()["tote"] == ["unknown"]
+    assert events == [("unseen_change", {"location": "tote", "change_g": -746.0, "items": ["unknown", "unknown"]})]

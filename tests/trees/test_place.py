@@ -34,7 +34,7 @@ class BinScale(Scale):
 @pytest.fixture
 def placing(scripted):
     def make(recognition, arrives_g, tote=("unknown", "unknown"), tote_now_g=800.0,
-             masses=(("cup", 0.2), ("mug", 0.35))):
+             masses=(("cup", 0.2), ("mug", 0.35)), bin_a=(), bin_a_noted_g=None):
         task, events = scripted(good_spots=((0.6, 0.0),), tote_grams=tote_now_g)
         scale = BinScale(task.cell.suction, arrives_g)
         scale.configure()
@@ -42,7 +42,10 @@ def placing(scripted):
         task.cell.devices["bin_a_scale"] = scale
         task.cell.locations["bin-a"].scale = "bin_a_scale"
         task.masses = dict(masses)
-        task.state = StateTracker.for_locations(task.cell.locations, {"tote": list(tote)}, task.masses)
+        task.state = StateTracker.for_locations(task.cell.locations, {"tote": list(tote), "bin-a": list(bin_a)},
+                                                task.masses)
+        if bin_a_noted_g is not None:  # bin-a's reading after its last placement
+            task.state.note_reading("bin-a", bin_a_noted_g / 1000.0)
         task.recognizer = SimpleNamespace(temperature=0.05)
         py_trees.blackboard.Blackboard.clear()
         writer = py_trees.blackboard.Client(name="test")
@@ -136,3 +139,17 @@ def test_the_planner_is_told_how_high_the_drop_touched(placing):
     for _ in range(5):  # the bin's other five drop points, each lower than the first drop touched
         task.planner.note_pile_top("bin-a", task.planner.place_index("bin-a"), -1.0)
     assert task.planner.place_index("bin-a") != 0  # drop point 0 is known, and higher
+
+
+def test_what_left_the_destination_since_its_last_placement_leaves_the_tracker(placing):
+    """bin-a read 360 g after its last placement (the binder) and reads nothing now: the
+    binder slid over its wall meanwhile. It leaves the tracker before the cup is placed."""
+    masses = (("cup", 0.2), ("mug", 0.35), ("binder", 0.36))
+    task, events, _ = placing(seen("cup", 0.9), arrives_g=200.0, masses=masses, bin_a=("binder",),
+                              bin_a_noted_g=360.0)
+    assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": ["cup"]}
+    assert dict(events)["unseen_change"] == {"location": "bin-a", "change_g": -360.0, "item": "binder"}
+    assert task.state.weighed["bin-a"] == pytest.approx(0.2)  # what the next placement is checked against
+    task, events, _ = placing(seen("cup", 0.9), arrives_g=200.0, masses=masses, bin_a=("binder",))
+    assert task.state.snapshot()["bin-a"] == ["binder", "cup"]  # never weighed before: nothing to compare
+    assert "unseen_change" not in kinds(events)
