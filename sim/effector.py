@@ -5,7 +5,12 @@ approach direction, out of the cup towards the object, as industrial tool frames
 Motion is a straight line at a given speed, one physics step per increment, so other
 objects react and sim time advances as the real move would take. A guarded move stops
 at the first contact of the tool (or of the object it holds) with anything else.
-A held object is carried rigidly until released.
+A held object is carried rigidly until released. Being placed, not pushed, it is a
+body of unbounded force to what it presses: Bullet frees an object squeezed between
+it and a wall or the floor with an impulse that shot a 34 g pair of gloves out of the
+tote at 3.5 m/s during a slow lift. What the held object touches is slowed after each
+step to `PUSHED_SPEED_FACTOR` times the tool's speed (at least `PUSHED_MIN_SPEED`), as
+fast as something pushed by it can go.
 """
 from __future__ import annotations
 
@@ -24,6 +29,10 @@ ROD_RADIUS = 0.012
 CONTACT_MARGIN = 0.0005
 #: How far (metres) the cup may move from where its vacuum went on and still press on that surface.
 PRESSED_TOLERANCE = 0.003
+#: What the held object touches moves at most this many times the tool's speed ...
+PUSHED_SPEED_FACTOR = 2.0
+#: ... or this many m/s, whichever is more (a nudge, a topple, a short slide).
+PUSHED_MIN_SPEED = 0.3
 
 
 @dataclass(frozen=True)
@@ -138,6 +147,7 @@ class Effector:
             prev_p, prev_q = self.position, self.orientation
             self._place(pos, q)
             p.stepSimulation(physicsClientId=self.client)
+            self._slow_what_is_pushed(float(np.linalg.norm(pos - prev_p)) / self.time_step)
             self.steps += 1
             taken = i
             yield self.time_step
@@ -150,6 +160,24 @@ class Effector:
                     return MoveOutcome(prev_p.copy(), prev_q.copy(), True, hit, travelled, taken)
         return MoveOutcome(self.position.copy(), self.orientation.copy(), False, None,
                            float(np.linalg.norm(self.position - start_p)), taken)
+
+    def _slow_what_is_pushed(self, tool_speed: float) -> None:
+        """Bodies touching the held object move no faster than it can push them (see the
+        module's docstring)."""
+        if self.held is None:
+            return
+        cap = max(PUSHED_SPEED_FACTOR * tool_speed, PUSHED_MIN_SPEED)
+        seen = {self.body, self.rod}
+        for contact in p.getContactPoints(bodyA=self.held, physicsClientId=self.client):
+            other = contact[2]
+            if other in seen:
+                continue
+            seen.add(other)
+            linear, angular = p.getBaseVelocity(other, physicsClientId=self.client)
+            speed = float(np.linalg.norm(linear))
+            if speed > cap:
+                p.resetBaseVelocity(other, (np.asarray(linear) * (cap / speed)).tolist(), angular,
+                                    physicsClientId=self.client)
 
     # -- suction --------------------------------------------------------------------
     def body_under_cup(self, reach: float | None = None) -> tuple[int | None, np.ndarray | None]:
