@@ -413,14 +413,22 @@ class SimWorld:
             self.last_held = held[0]
 
     def bin_mass(self, bin_name: str, contents: list[str] | None = None) -> tuple[float, bool]:
-        """Total mass (kg) resting in a bin, and whether everything in it is still.
-        `contents`: the bin's `contents()`, when the caller has them already."""
+        """Total mass (kg) resting in a bin, and whether its load is still: everything in it
+        at rest, and nothing inside its walls in the air (an object that bounced as it was
+        let go, or is falling in: the load cell is about to feel it land, though no contact
+        carries its weight at this instant). `contents`: the bin's `contents()`, when the
+        caller has them already."""
+        contents = self.contents(bin_name) if contents is None else contents
         total, still = 0.0, True
-        for name in self.contents(bin_name) if contents is None else contents:
+        for name in contents:
             obj = self.objects[name]
             total += obj.spec.mass
             lin, _ = p.getBaseVelocity(obj.body, physicsClientId=self.client)
             still = still and float(np.linalg.norm(lin)) < 0.01
+        if still:
+            spec, held, resting = self.layout.bin(bin_name), set(self.held_bodies()), set(contents)
+            still = not any(o.body not in held and n not in resting and spec.contains(self.position(n))
+                            for n, o in self.objects.items())
         return total, still
 
     def render(self, camera: str) -> tuple[np.ndarray, np.ndarray]:

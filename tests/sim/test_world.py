@@ -109,9 +109,10 @@ def test_what_a_bin_holds_is_what_rests_on_it_not_what_hangs_above_it():
         block = default_object_set(1, 4)[1]
         w.add_object(block, (0.0, 0.5, 0.3), settle_steps=0)  # above bin-a, inside its walls' box, in the air
         w.step(1)
-        assert w.contents("bin-a") == [] and w.bin_mass("bin-a")[0] == 0.0
+        assert w.contents("bin-a") == [] and w.bin_mass("bin-a") == (0.0, False)  # about to land: not still
         w.step(480)  # two seconds: it has fallen onto the floor
         assert w.contents("bin-a") == [block.name]
+        assert w.bin_mass("bin-a") == (pytest.approx(block.mass), True)
         other = default_object_set(1, 4)[2]
         w.add_object(other, (0.0, 0.5, 0.25), settle_steps=480)  # onto the first: borne by the bin through it
         assert sorted(w.contents("bin-a")) == sorted([block.name, other.name])
