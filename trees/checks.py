@@ -139,6 +139,31 @@ def _account_unseen_change(behaviour: TaskBehaviour, change_kg: float, location:
               **({"other": other} if other is not None else {}))
 
 
+def account_listed_but_gone(behaviour: TaskBehaviour):
+    """The source is empty to the cameras and its scale, and the tracker still lists
+    entries there (an object that went out with another, unweighed): each is elsewhere. A
+    named one moves to the location whose scale reads its weight more than the tracker
+    expects there (`landed_in`); the rest leave the source for no location. A `not_there`
+    event says which, and where they were found. A routine."""
+    task, source = behaviour.task, behaviour.source()
+    state = task.state
+    listed = list(state.contents.get(source, [])) if state is not None else []
+    if not listed:
+        return
+    found = {}
+    with task.critical():
+        now = task.clock.now()
+        for entry in listed:
+            mass = task.masses.get(entry)
+            other = (yield from landed_in(behaviour, mass)) if mass is not None else None
+            if other is not None:
+                state.move(entry, source, other, now)
+            else:
+                state.remove(source, entry, now)
+            found[entry] = other
+    task.emit("not_there", location=source, items=listed, found_in=[found[e] for e in listed])
+
+
 def what_left(behaviour: TaskBehaviour, location: str, lost_kg: float) -> list[str]:
     """The tracker entries of `location` that `lost_kg` leaving it most simply is
     (`trees.by_weight.entries_by_weight`: the fewest objects whose catalog weights add up

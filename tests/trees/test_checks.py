@@ -311,7 +311,7 @@ def test_scale_noise_or_a_first_reading_changes_nothing(stow_tote, grams_now, la
 @pytest.mark.parametrize("grams_now, listed, says", [
     (168.0, 2, "source is empty to the cameras, but its scale reads 168 g and the tracker lists 2 there"),
     (3.0, 0, "source is empty"),
-    (3.0, 1, "source is empty to the cameras, but the tracker lists 1 there"),
+    (25.0, 1, "source is empty to the cameras, but its scale reads 25 g and the tracker lists 1 there"),
 ])
 def test_a_source_the_cameras_call_empty_says_what_its_scale_and_the_tracker_still_hold(scripted, grams_now,
                                                                                        listed, says):
@@ -350,3 +350,20 @@ def test_two_objects_that_left_the_tote_unseen_take_two_entries_with_them(stow_t
     assert tick(WeighAndReconcile(), task) is Status.SUCCESS
     assert task.state.snapshot()["tote"] == ["unknown"]
     assert events == [("unseen_change", {"location": "tote", "change_g": -746.0, "items": ["unknown", "unknown"]})]
+
+
+def test_what_the_tracker_lists_in_a_source_its_scale_and_cameras_call_empty_is_not_there(scripted):
+    """The cameras see nothing and the tote's scale reads 3 g, yet the tracker lists an
+    unidentified object and the cup there (one went out unweighed with another): neither
+    is there. bin-a's scale reads the cup's 200 g more than the tracker expects there, so
+    the cup is in bin-a; the other left the cell."""
+    task, events = scripted(tote_grams=3.0)
+    task.masses = {"cup": 0.2}
+    task.state = StateTracker.for_locations(task.cell.locations, {"tote": ["unknown", "cup"]}, task.masses)
+    scale_under_bin_a(task, 200.0)
+    py_trees.blackboard.Blackboard.clear()
+    write(source_empty=True, source_grams_before=3.0)
+    check = SourceEmpty("source empty?")
+    assert tick(check, task) is Status.SUCCESS and check.feedback_message == "source is empty"
+    assert task.state.snapshot() == {"tote": [], "bin-a": ["cup"]}
+    assert events == [("not_there", {"location": "tote", "items": ["unknown", "cup"], "found_in": [None, "bin-a"]})]
