@@ -150,7 +150,7 @@ def account_listed_but_gone(behaviour: TaskBehaviour):
     listed = list(state.contents.get(source, [])) if state is not None else []
     if not listed:
         return
-    found = {}
+    found = []
     with task.critical():
         now = task.clock.now()
         for entry in listed:
@@ -160,8 +160,8 @@ def account_listed_but_gone(behaviour: TaskBehaviour):
                 state.move(entry, source, other, now)
             else:
                 state.remove(source, entry, now)
-            found[entry] = other
-    task.emit("not_there", location=source, items=listed, found_in=[found[e] for e in listed])
+            found.append(other)
+    task.emit("not_there", location=source, items=listed, found_in=found)
 
 
 def what_left(behaviour: TaskBehaviour, location: str, lost_kg: float) -> list[str]:
