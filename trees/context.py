@@ -95,11 +95,10 @@ class MotionSettings:
     default). The jaws' opening is not here: it is the gripper's stroke (`ParallelGripper.stroke`)."""
 
     MAY_BE_ZERO = ("approach_overshoot", "side_tilt_deg", "finger_floor_clearance", "flush_clearance",
-                   "grasp_width_tolerance", "rise_toward_middle")
+                   "grasp_width_tolerance")
 
     safe_z: float = SAFE_Z
     approach_distance: float = 0.08  # pre-approach stand-off along the tool axis, metres
-    rise_toward_middle: float = 0.1  # the lift's rise to travel height ends this much closer to the bin's middle, m
     approach_overshoot: float = 0.03  # guarded move goes this far past the surface
     approach_speed: float = 0.15  # m/s for guarded approaches
     place_speed: float = 0.3

@@ -59,13 +59,6 @@ def above(point: np.ndarray, z: float, axis: np.ndarray = DOWN) -> Pose:
     return Pose.from_arrays(p, orientation_for_axis(axis))
 
 
-def toward(xy, target_xy, distance: float) -> np.ndarray:
-    """`xy` moved `distance` metres towards `target_xy`, not past it."""
-    xy, target = np.asarray(xy, dtype=float)[:2], np.asarray(target_xy, dtype=float)[:2]
-    gap = float(np.linalg.norm(target - xy))
-    return target.copy() if gap <= distance else xy + (target - xy) * (distance / gap)
-
-
 def turned_about_z(orientation, angle: float) -> tuple[float, float, float, float]:
     """`orientation` (x, y, z, w) turned by `angle` radians about the world's z axis."""
     return _product((0.0, 0.0, float(np.sin(angle / 2)), float(np.cos(angle / 2))), orientation)

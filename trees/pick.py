@@ -12,7 +12,7 @@ from hal.types import Pose
 from perception.surface_colour import patch_colour
 from trees.base import TaskBehaviour
 from trees.checks import check_source_after_release
-from trees.motion import above, pose_along, toward
+from trees.motion import above, pose_along
 from trees.primitives import LEAK, PRIMITIVES, Outcome, Place, overshoot_above_floor, suction_axis
 from trees.tools import GRIPPER_TOOL, holding, lower_and_release, stop_holding, tool_for
 
@@ -100,7 +100,7 @@ class PickWithPrimitives(TaskBehaviour):
             pick = None
             if outcome.success:
                 pick = Pick(proposal, outcome.axis, outcome.contact, primitive.tool)  # type: ignore[arg-type]
-                if not (yield from lift(cell, pick, motion, place)):
+                if not (yield from lift(cell, pick, motion)):
                     outcome = Outcome(False, "lost during lift", None, outcome.axis, outcome.reading)
                     yield from check_source_after_release(self, where="during the lift")
                 elif (yield from self._two_or_more()):  # weighed before leaving the bin: back in at once
@@ -191,27 +191,21 @@ def held_extent(outcome: Outcome, place: Place, motion) -> tuple[float, float, f
     return f, f, f
 
 
-def lift(cell, pick: Pick, motion, place: Place | None = None):
+def lift(cell, pick: Pick, motion):
     """Back out along the approach axis and up to travel height; True if the tool still holds (a routine).
 
-    The jaws keep their angle; the cup backs out against its approach. The rise ends
-    `motion.rise_toward_middle` closer to the middle of the bin (`place`): what rides up on
-    the held object, or is dragged along by it, and slides off on the way up falls back in
-    rather than over the nearest wall. A lost object leaves the tool released (vacuum off,
-    jaws open).
+    The jaws keep their angle and go straight up; the cup backs out against its approach.
+    A lost object leaves the tool released (vacuum off, jaws open).
     """
     arm = cell.arm
     back = pose_along(pick.contact.xyz, np.asarray(pick.axis), motion.approach_distance)
-    top = np.array([back.xyz[0], back.xyz[1], motion.safe_z])
-    if place is not None:
-        top[:2] = toward(top, place.middle, motion.rise_toward_middle)
     # out of the clutter slowly (neighbours drag on the object), then at travel speed
     if pick.tool == GRIPPER_TOOL:
         yield arm.start_move_to(Pose(back.position, pick.contact.orientation), motion.approach_speed)
-        yield arm.start_move_to(Pose.from_arrays(top, pick.contact.orientation))
+        yield arm.start_move_to(Pose.from_arrays((back.xyz[0], back.xyz[1], motion.safe_z), pick.contact.orientation))
     else:
         yield arm.start_move_to(back, motion.approach_speed)
-        yield arm.start_move_to(above(top, motion.safe_z))
+        yield arm.start_move_to(above(back.xyz, motion.safe_z))
     if holding(cell):
         return True
     yield from stop_holding(cell)

@@ -63,11 +63,6 @@ class Place:
         sx, sy = loc.size
         return Place(float(cz), (cx - sx / 2, cx + sx / 2), (cy - sy / 2, cy + sy / 2))
 
-    @property
-    def middle(self) -> np.ndarray:
-        """The bin's middle, x and y."""
-        return np.array([sum(self.x) / 2.0, sum(self.y) / 2.0])
-
 
 def descend_to(cell: Cell, pre: Pose, motion: MotionSettings) -> Routine:
     """Down from travel height to the pre-approach pose, guarded: True if the way was clear.

@@ -265,17 +265,3 @@ def test_an_object_lost_during_the_lift_that_did_not_fall_back_is_a_drop(scripte
         assert task.state.snapshot()["tote"] == ["unknown"]
     else:
         assert drops == [] and task.state.snapshot()["tote"] == ["unknown", "unknown"]
-
-
-def test_the_lift_rises_towards_the_middle_of_the_bin(scripted):
-    """Picked near the tote's +x wall, the object rises to travel height
-    `rise_toward_middle` closer to the tote's middle: what rides up with it and slides off
-    falls back in, not over that wall. Near the middle it rises straight up."""
-    for x, top_x in ((0.25, 0.25 - 0.1), (0.05, 0.0)):
-        task, _ = scripted(good_spots=[(x, 0.0)])
-        assert run(SelectProposal(), task, proposals=[prop(x, 0.0, 0.9)]) is Status.SUCCESS
-        assert run(PickWithPrimitives(), task) is Status.SUCCESS
-        moves = [pos for kind, pos in task.cell.arm.log if kind == "move_to"]
-        assert task.motion.rise_toward_middle == 0.1
-        assert moves[-2] == pytest.approx((x, 0.0, 0.03 + task.motion.approach_distance), abs=1e-6)  # backed out
-        assert moves[-1] == pytest.approx((top_x, 0.0, task.motion.safe_z), abs=1e-6)
