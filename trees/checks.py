@@ -108,19 +108,23 @@ def reconcile_location(behaviour: TaskBehaviour, location: str, grams: float | N
     yield from account_unseen_change(behaviour, change_kg, location)
 
 
-def account_unseen_change(behaviour: TaskBehaviour, change_kg: float, location: str | None = None):
+def account_unseen_change(behaviour: TaskBehaviour, change_kg: float, location: str | None = None,
+                          landed: str | None = None):
     """`location` (the source by default) changed by `change_kg` that no pick, put-back or
     drop explains (negative: lost): tell the tracker, as `reconcile_source` says, and emit
-    an `unseen_change` event. A routine."""
+    an `unseen_change` event. `landed`: where a loss is known to have gone (else the scales
+    are asked). A routine."""
     with behaviour.task.critical():  # the tracker is told all of it or none
-        yield from _account_unseen_change(behaviour, change_kg, location or behaviour.source())
+        yield from _account_unseen_change(behaviour, change_kg, location or behaviour.source(), landed)
 
 
-def _account_unseen_change(behaviour: TaskBehaviour, change_kg: float, location: str):
+def _account_unseen_change(behaviour: TaskBehaviour, change_kg: float, location: str, landed: str | None):
     task = behaviour.task
     state, now = task.state, task.clock.now()
     state.touch(location, now)
-    other = yield from landed_in(behaviour, -change_kg, besides=location)  # gained what was lost, or lost what came
+    other = landed
+    if other is None:  # the location that gained what was lost, or lost what came
+        other = yield from landed_in(behaviour, -change_kg, besides=location)
     if change_kg < 0:
         entries = [e for e in what_left(behaviour, location, -change_kg) if state.may_hold(location, e)]
         for entry in entries:

@@ -39,9 +39,11 @@ class PlaceInStorage(TaskBehaviour):
         bin_name = goal.destination(name, self.source()) if goal is not None else planner.choose_bin(cell.storage())
         loc = cell.locations[bin_name]
         scale = cell.scale_of(bin_name)
+        last = self.task.state.weighed.get(bin_name) if self.task.state is not None else None
         before = (yield from self.weigh(scale)) if scale is not None else None
         if scale is not None:  # something that fell out of it since the last placement leaves the tracker
             yield from reconcile_location(self, bin_name, before, gains=False)
+        came_unseen = 0.0 if before is None or last is None else before / 1000.0 - last  # kg, fell in meanwhile
         index = planner.place_index(bin_name)
         spot = planner.place_spot(loc.center, loc.size, index)
         yield from carry_over(cell, spot, motion)
@@ -73,13 +75,14 @@ class PlaceInStorage(TaskBehaviour):
             self._check(change[0], bin_name, recognition, gained)
             if gained is not None:
                 yield from self._account(change[0].item, bin_name, recognition, gained, expected,
-                                         unidentified_source)
+                                         unidentified_source, came_unseen)
         return Status.SUCCESS
 
     def _account(self, entry: str, bin_name: str, recognition, gained: float, expected: float | None,
-                 unidentified_source: bool):
+                 unidentified_source: bool, came_unseen: float = 0.0):
         """What the destination's gain says of the object tracked as `entry` (`expected`: the
-        catalog mass of the name it was recognized as) (a routine)."""
+        catalog mass of the name it was recognized as; `came_unseen`: what the destination
+        gained between its last placement and this one's first reading) (a routine)."""
         name = recognition.name if recognition is not None else None
         mass = expected if expected is not None else (recognition.measured_mass if recognition else None)
         if self._nothing_arrived(gained, mass):
@@ -95,8 +98,10 @@ class PlaceInStorage(TaskBehaviour):
         missing = 0.0 if lost is None else lost - gained
         if missing * 1000.0 > self.task.policy.back_in_source_g:
             # the source lost more than arrived here: something else left it during this pick
-            # (swept out by the carried object, or dropped from it); it is not in the source
-            yield from account_unseen_change(self, -missing)
+            # (swept out by the carried object, or dropped from it); it is not in the source.
+            # If this bin had gained as much before the object was let go, it fell in here.
+            here = abs(came_unseen - missing) <= 2.0 * self.task.policy.by_weight_kg
+            yield from account_unseen_change(self, -missing, landed=bin_name if here else None)
 
     def _sure(self, recognition) -> bool:
         """A name the tracker may be told: recognized with confidence."""

@@ -15,14 +15,15 @@ from ticking import run_to_end
 
 
 class BinScale(Scale):
-    """Under bin-a: reads `arrives` grams once the cup has let go (the object landed there)."""
+    """Under bin-a: reads `before` grams while the cup holds, `before + arrives` once it has
+    let go (the object landed there)."""
 
-    def __init__(self, suction, arrives):
+    def __init__(self, suction, arrives, before=0.0):
         super().__init__("bin_a_scale")
-        self.suction, self.arrives = suction, arrives
+        self.suction, self.arrives, self.before = suction, arrives, before
 
     def _reading(self):
-        return ScaleReading(0.0 if self.suction.is_on else self.arrives, True, 0.0)
+        return ScaleReading(self.before + (0.0 if self.suction.is_on else self.arrives), True, 0.0)
 
     def _tare(self):
         pass
@@ -34,9 +35,9 @@ class BinScale(Scale):
 @pytest.fixture
 def placing(scripted):
     def make(recognition, arrives_g, tote=("unknown", "unknown"), tote_now_g=800.0,
-             masses=(("cup", 0.2), ("mug", 0.35)), bin_a=(), bin_a_noted_g=None):
+             masses=(("cup", 0.2), ("mug", 0.35)), bin_a=(), bin_a_noted_g=None, bin_a_before_g=0.0):
         task, events = scripted(good_spots=((0.6, 0.0),), tote_grams=tote_now_g)
-        scale = BinScale(task.cell.suction, arrives_g)
+        scale = BinScale(task.cell.suction, arrives_g, bin_a_before_g)
         scale.configure()
         scale.activate()
         task.cell.devices["bin_a_scale"] = scale
@@ -153,3 +154,17 @@ def test_what_left_the_destination_since_its_last_placement_leaves_the_tracker(p
     task, events, _ = placing(seen("cup", 0.9), arrives_g=200.0, masses=masses, bin_a=("binder",))
     assert task.state.snapshot()["bin-a"] == ["binder", "cup"]  # never weighed before: nothing to compare
     assert "unseen_change" not in kinds(events)
+
+
+def test_what_left_the_source_with_the_object_and_fell_into_the_destination_is_tracked_there(placing):
+    """The tote lost 550 g while the mug was picked; bin-a, which holds an unidentified
+    object weighed at 100 g, gained the mug's 350 g at the placement and had gained 200 g
+    since its last placement before the mug was let go: the cup came along and fell into
+    bin-a on the way. It is tracked there, not lost (bin-a's expected weight is unknown, so
+    only its readings can say so)."""
+    task, events, _ = placing(seen("mug", 0.9, measured=0.55), arrives_g=350.0,
+                              tote=("unknown", "unknown", "unknown"), bin_a=("unknown",), bin_a_noted_g=100.0,
+                              bin_a_before_g=300.0)
+    assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": ["mug", "unknown", "unknown"]}
+    assert dict(events)["unseen_change"] == {"location": "tote", "change_g": -200.0, "item": "unknown",
+                                             "other": "bin-a"}
