@@ -414,9 +414,10 @@ class SimWorld:
 
     def bin_mass(self, bin_name: str, contents: list[str] | None = None) -> tuple[float, bool]:
         """Total mass (kg) resting in a bin, and whether its load is still: everything in it
-        at rest, and nothing inside its walls in the air (an object that bounced as it was
-        let go, or is falling in: the load cell is about to feel it land, though no contact
-        carries its weight at this instant). `contents`: the bin's `contents()`, when the
+        at rest, and nothing inside its walls, below their top, in the air (an object that
+        bounced as it was let go, or is falling in: the load cell is about to feel it land,
+        though no contact carries its weight at this instant; what rides on the tool's load
+        above the walls is not landing). `contents`: the bin's `contents()`, when the
         caller has them already."""
         contents = self.contents(bin_name) if contents is None else contents
         total, still = 0.0, True
@@ -427,8 +428,9 @@ class SimWorld:
             still = still and float(np.linalg.norm(lin)) < 0.01
         if still:
             spec, held, resting = self.layout.bin(bin_name), set(self.held_bodies()), set(contents)
-            still = not any(o.body not in held and n not in resting and spec.contains(self.position(n))
-                            for n, o in self.objects.items())
+            rim = spec.center[2] + spec.wall_height  # above it: carried on the tool, not landing
+            still = not any(o.body not in held and n not in resting and spec.contains(pos) and pos[2] <= rim
+                            for n, o in self.objects.items() for pos in (self.position(n),))
         return total, still
 
     def render(self, camera: str) -> tuple[np.ndarray, np.ndarray]:

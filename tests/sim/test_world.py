@@ -4,6 +4,7 @@ import pytest
 
 from sim.layout import default_layout
 from sim.objects import default_object_set
+from sim.pb import p
 from sim.product_images import render_product_images
 from sim.render import cam_to_world, intrinsics_matrix
 from sim.world import SimWorld
@@ -109,10 +110,15 @@ def test_what_a_bin_holds_is_what_rests_on_it_not_what_hangs_above_it():
         block = default_object_set(1, 4)[1]
         w.add_object(block, (0.0, 0.5, 0.3), settle_steps=0)  # above bin-a, inside its walls' box, in the air
         w.step(1)
-        assert w.contents("bin-a") == [] and w.bin_mass("bin-a") == (0.0, False)  # about to land: not still
+        assert w.contents("bin-a") == [] and w.bin_mass("bin-a") == (0.0, True)  # above the walls: not landing
         w.step(480)  # two seconds: it has fallen onto the floor
         assert w.contents("bin-a") == [block.name]
         assert w.bin_mass("bin-a") == (pytest.approx(block.mass), True)
+        orientation = p.getBasePositionAndOrientation(w.body_of(block.name), physicsClientId=w.client)[1]
+        w.set_pose(block.name, w.position(block.name) + np.array([0.0, 0.0, 0.03]), orientation, settle_steps=0)
+        w.step(1)  # 3 cm up, inside the walls: about to land, so the load is not still
+        assert w.contents("bin-a") == [] and w.bin_mass("bin-a") == (0.0, False)
+        w.step(480)
         other = default_object_set(1, 4)[2]
         w.add_object(other, (0.0, 0.5, 0.25), settle_steps=480)  # onto the first: borne by the bin through it
         assert sorted(w.contents("bin-a")) == sorted([block.name, other.name])
