@@ -26,9 +26,11 @@ def entries_by_weight(listed: Sequence[str], masses: Mapping[str, float], unknow
     A named entry weighs its catalog mass (`masses`); an unidentified one may weigh any of
     `unknown_pool` (the catalog items the tracker has nowhere by name). When every way
     that fits names the same entries, those are the answer (unidentified ones as
-    `UNKNOWN`). When several do, it is as many entries as objects: `UNKNOWN` ones where the
-    location lists enough of them, else the names all those ways share. Nothing fits:
-    one `UNKNOWN` (an object of no catalog weight), or [] if the location lists none.
+    `UNKNOWN`). When several do, the names all those ways share, and `UNKNOWN` entries for
+    the rest as far as the location lists them: as many entries as objects unless the
+    location names each candidate (then the count falls short rather than a name being
+    guessed). Nothing fits: one `UNKNOWN` (an object of no catalog weight), or [] if the
+    location lists none.
     """
     named = [n for n in listed if n != UNKNOWN and n in masses]
     unknowns = sum(1 for n in listed if n == UNKNOWN)
@@ -38,12 +40,11 @@ def entries_by_weight(listed: Sequence[str], masses: Mapping[str, float], unknow
             continue
         if len(fits) == 1:
             return sorted(next(iter(fits)))
-        if unknowns >= count:
-            return [UNKNOWN] * count
         shared = Counter(next(iter(fits)))
         for way in fits:
             shared &= Counter(way)
-        return sorted(shared.elements())
+        named_shared = [n for n in shared.elements() if n != UNKNOWN]
+        return sorted(named_shared + [UNKNOWN] * min(count - len(named_shared), unknowns))
     return [UNKNOWN] if unknowns else []
 
 

@@ -91,8 +91,9 @@ def reconcile_source(behaviour: TaskBehaviour, grams: float | None):
 def reconcile_location(behaviour: TaskBehaviour, location: str, grams: float | None, gains: bool = True):
     """`location`'s scale reading `grams` against the one the tree last noted there, as
     `reconcile_source` says; with `gains` False only a loss is accounted (a storage bin
-    weighed before a placement: what came into it unseen came from the source, whose next
-    capture accounts for it). The reading is noted either way. A routine."""
+    weighed before a placement: what came into it is left to the placement, which knows
+    what the source lost in the pick; a gain it cannot attribute is not tracked). The
+    reading is noted either way. A routine."""
     task, state = behaviour.task, behaviour.task.state
     last = state.weighed.get(location) if state is not None else None
     if state is not None:
@@ -143,21 +144,27 @@ def _account_unseen_change(behaviour: TaskBehaviour, change_kg: float, location:
               **({"other": other} if other is not None else {}))
 
 
-def account_listed_but_gone(behaviour: TaskBehaviour):
-    """The source is empty to the cameras and its scale, and the tracker still lists
-    entries there (an object that went out with another, unweighed): each is elsewhere. A
-    named one moves to the location whose scale reads its weight more than the tracker
-    expects there (`landed_in`); the rest leave the source for no location. A `not_there`
-    event says which, and where they were found. A routine."""
+def account_listed_but_gone(behaviour: TaskBehaviour, grams: float):
+    """The source is empty to the cameras and its scale reads `grams` (no more than
+    `policy.back_in_source_g`), and the tracker still lists entries there (an object that
+    went out with another, unweighed): each that would weigh more than the scale reads
+    (by `policy.by_weight_kg`; an unidentified one as the lightest catalog item tracked
+    nowhere) is elsewhere. A named one moves to the location whose scale reads its weight
+    more than the tracker expects there (`landed_in`); the rest leave the source for no
+    location. A `not_there` event says which, and where they were found. A routine."""
     task, source = behaviour.task, behaviour.source()
     state = task.state
     listed = list(state.contents.get(source, [])) if state is not None else []
-    if not listed:
+    nowhere = [m for n, m in task.masses.items() if state is not None and state.where(n) is None]
+    lightest_unknown = min(nowhere or task.masses.values(), default=0.0)
+    heavy = grams / 1000.0 + task.policy.by_weight_kg
+    gone = [e for e in listed if task.masses.get(e, lightest_unknown) > heavy]
+    if not gone:
         return
     found = []
     with task.critical():
         now = task.clock.now()
-        for entry in listed:
+        for entry in gone:
             mass = task.masses.get(entry)
             other = (yield from landed_in(behaviour, mass)) if mass is not None else None
             if other is not None:
@@ -165,7 +172,7 @@ def account_listed_but_gone(behaviour: TaskBehaviour):
             else:
                 state.remove(source, entry, now)
             found.append(other)
-    task.emit("not_there", location=source, items=listed, found_in=found)
+    task.emit("not_there", location=source, items=gone, found_in=found)
 
 
 def what_left(behaviour: TaskBehaviour, location: str, lost_kg: float) -> list[str]:

@@ -12,8 +12,9 @@ class SourceEmpty(TaskBehaviour):
     tracker still says something is there (a clear glass, a flat pack the depth misses),
     the message says so: the task ends with what the cameras cannot see named, not with
     the source called empty. Where the scale agrees with the cameras (it reads no more
-    than `policy.back_in_source_g`), what the tracker still lists there is not there and
-    leaves it (`trees.checks.account_listed_but_gone`)."""
+    than `policy.back_in_source_g`), what the tracker still lists there that the scale
+    would feel is not there and leaves it (`trees.checks.account_listed_but_gone`; that
+    takes a few scale readings, ticks in which this check is RUNNING)."""
 
     READS = ("source_empty", "source_grams_before")
 
@@ -22,7 +23,7 @@ class SourceEmpty(TaskBehaviour):
             return Status.FAILURE
         grams = self.read("source_grams_before", None)
         if grams is not None and grams <= self.task.policy.back_in_source_g:
-            yield from account_listed_but_gone(self)
+            yield from account_listed_but_gone(self, grams)
         self.feedback_message = "source is empty" + self._unseen()
         return Status.SUCCESS
 

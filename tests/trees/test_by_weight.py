@@ -47,3 +47,15 @@ def test_ambiguous_names_are_not_guessed(listed, expected):
 def test_a_loss_nothing_listed_weighs_takes_one_unidentified_entry_if_there_is_one():
     assert left(["cup", UNKNOWN], 0.05) == [UNKNOWN]
     assert left(["cup"], 0.05) == []
+
+
+def test_several_ways_of_several_objects_are_counted_with_unidentified_entries_not_guessed_names():
+    """400 g is two of the 200 g cups, or a cup and an unidentified 200 g object: two
+    entries leave, as unidentified ones, no cup's name guessed. Where the location lists
+    too few unidentified entries the count falls short instead (a cup and the
+    unidentified object, or the binder and a 40 g one: only the unidentified entry is sure
+    to be one of them)."""
+    masses = {"cup_a": 0.2, "cup_b": 0.2}
+    assert entries_by_weight(["cup_a", "cup_b", UNKNOWN, UNKNOWN], masses, [0.2], 0.4, 0.008) == [UNKNOWN, UNKNOWN]
+    assert entries_by_weight(["cup_a", "binder", UNKNOWN], {"cup_a": 0.2, "binder": 0.36}, [0.2, 0.04], 0.4,
+                             0.008) == [UNKNOWN]

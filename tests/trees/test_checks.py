@@ -367,3 +367,18 @@ def test_what_the_tracker_lists_in_a_source_its_scale_and_cameras_call_empty_is_
     assert tick(check, task) is Status.SUCCESS and check.feedback_message == "source is empty"
     assert task.state.snapshot() == {"tote": [], "bin-a": ["cup"]}
     assert events == [("not_there", {"location": "tote", "items": ["unknown", "cup"], "found_in": [None, "bin-a"]})]
+
+
+def test_an_entry_light_enough_to_hide_under_the_scales_reading_stays_listed(scripted):
+    """The tote's scale reads 18 g: a 24 g tape may still lie there unseen (its weight is
+    within `policy.by_weight_kg` of the reading), the 200 g cup may not."""
+    task, events = scripted(tote_grams=18.0)
+    task.masses = {"cup": 0.2, "tape": 0.024}
+    task.state = StateTracker.for_locations(task.cell.locations, {"tote": ["tape", "cup"]}, task.masses)
+    py_trees.blackboard.Blackboard.clear()
+    write(source_empty=True, source_grams_before=18.0)
+    check = SourceEmpty("source empty?")
+    assert tick(check, task) is Status.SUCCESS
+    assert task.state.snapshot()["tote"] == ["tape"]
+    assert [e for e, _ in events] == ["not_there"] and events[0][1]["items"] == ["cup"]
+    assert check.feedback_message == "source is empty to the cameras, but the tracker lists 1 there"

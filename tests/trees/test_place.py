@@ -149,6 +149,7 @@ def test_what_left_the_destination_since_its_last_placement_leaves_the_tracker(p
     task, events, _ = placing(seen("cup", 0.9), arrives_g=200.0, masses=masses, bin_a=("binder",),
                               bin_a_noted_g=360.0)
     assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": ["cup"]}
+    assert kinds(events).count("unseen_change") == 1
     assert dict(events)["unseen_change"] == {"location": "bin-a", "change_g": -360.0, "item": "binder"}
     assert task.state.weighed["bin-a"] == pytest.approx(0.2)  # what the next placement is checked against
     task, events, _ = placing(seen("cup", 0.9), arrives_g=200.0, masses=masses, bin_a=("binder",))
@@ -166,5 +167,6 @@ def test_what_left_the_source_with_the_object_and_fell_into_the_destination_is_t
                               tote=("unknown", "unknown", "unknown"), bin_a=("unknown",), bin_a_noted_g=100.0,
                               bin_a_before_g=300.0)
     assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": ["mug", "unknown", "unknown"]}
+    assert kinds(events).count("unseen_change") == 1
     assert dict(events)["unseen_change"] == {"location": "tote", "change_g": -200.0, "item": "unknown",
                                              "other": "bin-a"}
