@@ -68,13 +68,20 @@ def note_source_reading(behaviour: TaskBehaviour, grams: float | None) -> None:
     """The source scale's reading once the tree has accounted for what it did there (None:
     the source may have changed unweighed). `reconcile_source` compares the next capture's
     reading with it."""
+    note_reading(behaviour, behaviour.source(), grams)
+
+
+def note_reading(behaviour: TaskBehaviour, location: str, grams: float | None) -> None:
+    """`location`'s scale reading (grams) once the tree has accounted for what it did there,
+    for `reconcile_location` to compare the next one with; None forgets the last one (the
+    location may have changed unweighed)."""
     state = behaviour.task.state
     if state is None:
         return
     if grams is None:
-        state.forget_reading(behaviour.source())
+        state.forget_reading(location)
     else:
-        state.note_reading(behaviour.source(), grams / 1000.0)
+        state.note_reading(location, grams / 1000.0)
 
 
 def reconcile_source(behaviour: TaskBehaviour, grams: float | None):
@@ -93,20 +100,17 @@ def reconcile_location(behaviour: TaskBehaviour, location: str, grams: float | N
     `reconcile_source` says; with `gains` False only a loss is accounted (a storage bin
     weighed before a placement: what came into it is left to the placement, which knows
     what the source lost in the pick; a gain it cannot attribute is not tracked). The
-    reading is noted either way. A routine."""
+    reading is noted either way. Returns the change (kg) since the last noted reading, None
+    without one of the two. A routine."""
     task, state = behaviour.task, behaviour.task.state
     last = state.weighed.get(location) if state is not None else None
-    if state is not None:
-        if grams is None:
-            state.forget_reading(location)
-        else:
-            state.note_reading(location, grams / 1000.0)
+    note_reading(behaviour, location, grams)
     if last is None or grams is None:
-        return
+        return None
     change_kg = grams / 1000.0 - last
-    if abs(change_kg) * 1000.0 <= task.policy.back_in_source_g or (change_kg > 0 and not gains):
-        return
-    yield from account_unseen_change(behaviour, change_kg, location)
+    if abs(change_kg) * 1000.0 > task.policy.back_in_source_g and (change_kg < 0 or gains):
+        yield from account_unseen_change(behaviour, change_kg, location)
+    return change_kg
 
 
 def account_unseen_change(behaviour: TaskBehaviour, change_kg: float, location: str | None = None,
@@ -129,10 +133,7 @@ def _account_unseen_change(behaviour: TaskBehaviour, change_kg: float, location:
     if change_kg < 0:
         entries = [e for e in what_left(behaviour, location, -change_kg) if state.may_hold(location, e)]
         for entry in entries:
-            if other is not None:
-                state.move(entry, location, other, now)
-            else:
-                state.remove(location, entry, now)
+            _leave(state, entry, location, other, now)
     else:
         entries = [_listed_by_weight(behaviour, other, change_kg) if other is not None else state.UNKNOWN]
         if other is not None and state.may_hold(other, entries[0]):
@@ -155,8 +156,7 @@ def account_listed_but_gone(behaviour: TaskBehaviour, grams: float):
     task, source = behaviour.task, behaviour.source()
     state = task.state
     listed = list(state.contents.get(source, [])) if state is not None else []
-    nowhere = [m for n, m in task.masses.items() if state is not None and state.where(n) is None]
-    lightest_unknown = min(nowhere or task.masses.values(), default=0.0)
+    lightest_unknown = min(_untracked_masses(task) or task.masses.values(), default=0.0)
     heavy = grams / 1000.0 + task.policy.by_weight_kg
     gone = [e for e in listed if task.masses.get(e, lightest_unknown) > heavy]
     if not gone:
@@ -167,10 +167,7 @@ def account_listed_but_gone(behaviour: TaskBehaviour, grams: float):
         for entry in gone:
             mass = task.masses.get(entry)
             other = (yield from landed_in(behaviour, mass)) if mass is not None else None
-            if other is not None:
-                state.move(entry, source, other, now)
-            else:
-                state.remove(source, entry, now)
+            _leave(state, entry, source, other, now)
             found.append(other)
     task.emit("not_there", location=source, items=gone, found_in=found)
 
@@ -181,10 +178,25 @@ def what_left(behaviour: TaskBehaviour, location: str, lost_kg: float) -> list[s
     to it within `policy.by_weight_kg`; an unidentified entry may be any catalog item the
     tracker has nowhere by name)."""
     task = behaviour.task
-    state = task.state
-    nowhere = [m for n, m in task.masses.items() if state.where(n) is None]
-    return entries_by_weight(state.contents.get(location, []), task.masses, nowhere, lost_kg,
+    return entries_by_weight(task.state.contents.get(location, []), task.masses, _untracked_masses(task), lost_kg,
                              task.policy.by_weight_kg)
+
+
+def _untracked_masses(task) -> list[float]:
+    """Catalog masses of the items the tracker has nowhere by name: what an unidentified
+    entry may be."""
+    state = task.state
+    if state is None:
+        return []
+    return [m for n, m in task.masses.items() if state.where(n) is None]
+
+
+def _leave(state, entry: str, location: str, other: str | None, time: float) -> None:
+    """`entry` left `location`: for `other` when a scale says where, else for no location."""
+    if other is not None:
+        state.move(entry, location, other, time)
+    else:
+        state.remove(location, entry, time)
 
 
 def _listed_by_weight(behaviour: TaskBehaviour, location: str, kg: float) -> str:
@@ -256,10 +268,7 @@ def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, 
         if back is False and state.may_hold(source, entry):
             mass = state.masses.get(name) if name is not None else lost_kg
             landed = (yield from landed_in(behaviour, mass)) if mass is not None else None
-            if landed is not None:  # another bin's scale gained its weight: it fell in there
-                state.move(entry, source, landed, task.clock.now())
-            else:  # it left for no location
-                state.remove(source, entry, task.clock.now())
+            _leave(state, entry, source, landed, task.clock.now())  # into the bin whose scale gained it, or out
     extra = {"where": where} if where else {}
     if landed is not None:
         extra["landed_in"] = landed

@@ -5,7 +5,7 @@ from py_trees.common import Status
 
 from perception.recognition import identify
 from trees.base import TaskBehaviour
-from trees.checks import (account_unseen_change, landed_in, reconcile_location, report_drop,
+from trees.checks import (account_unseen_change, landed_in, note_reading, reconcile_location, report_drop,
                           weigh_source_against_before)
 from trees.tools import carry_over, holding, lower_and_release
 
@@ -39,11 +39,10 @@ class PlaceInStorage(TaskBehaviour):
         bin_name = goal.destination(name, self.source()) if goal is not None else planner.choose_bin(cell.storage())
         loc = cell.locations[bin_name]
         scale = cell.scale_of(bin_name)
-        last = self.task.state.weighed.get(bin_name) if self.task.state is not None else None
         before = (yield from self.weigh(scale)) if scale is not None else None
+        came_unseen = 0.0  # kg the destination gained since its last placement: what fell in meanwhile
         if scale is not None:  # something that fell out of it since the last placement leaves the tracker
-            yield from reconcile_location(self, bin_name, before, gains=False)
-        came_unseen = 0.0 if before is None or last is None else before / 1000.0 - last  # kg, fell in meanwhile
+            came_unseen = (yield from reconcile_location(self, bin_name, before, gains=False)) or 0.0
         index = planner.place_index(bin_name)
         spot = planner.place_spot(loc.center, loc.size, index)
         yield from carry_over(cell, spot, motion)
@@ -60,11 +59,7 @@ class PlaceInStorage(TaskBehaviour):
             planner.note_pile_top(bin_name, index, float(down.pose.xyz[2]))
             after = None if before is None else (yield from self.weigh(scale))
             gained = None if after is None else (after - before) / 1000.0
-            if self.task.state is not None:  # what the next placement's reading is checked against
-                if after is not None:
-                    self.task.state.note_reading(bin_name, after / 1000.0)
-                else:
-                    self.task.state.forget_reading(bin_name)
+            note_reading(self, bin_name, after)  # what the next placement's reading is checked against
         expected = self.task.masses.get(name) if name else None
         confirmed = gained is None or expected is None or gained >= self.task.policy.place_confirm_fraction * expected
         self.bb.placed = {"bin": bin_name, "name": name, "gained_kg": gained, "confirmed": confirmed}
