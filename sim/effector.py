@@ -5,7 +5,9 @@ approach direction, out of the cup towards the object, as industrial tool frames
 Motion is a straight line at a given speed, one physics step per increment, so other
 objects react and sim time advances as the real move would take. A guarded move stops
 at the first contact of the tool (or of the object it holds) with anything else.
-A held object is carried rigidly until released. Being placed, not pushed, it is a
+A held object is carried rigidly until released (a hinged item, `sim.hinged`, by the
+piece the cup sealed on, through a constraint as strong as the seal; its other pieces
+hang, and a piece dragged off the cup has pulled off). Being placed, not pushed, it is a
 body of unbounded force to what it presses: Bullet frees an object squeezed between
 it and a wall or the floor with an impulse that shot a 34 g pair of gloves out of the
 tote at 3.5 m/s during a slow lift. What the held object touches is slowed after each
@@ -18,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim.hinged import link_pose, links
 from sim.motion_profile import fractions
 from sim.pb import p, run_to_end
 
@@ -29,6 +32,8 @@ ROD_RADIUS = 0.012
 CONTACT_MARGIN = 0.0005
 #: How far (metres) the cup may move from where its vacuum went on and still press on that surface.
 PRESSED_TOLERANCE = 0.003
+#: A hinged item's held piece this far (metres) from where the cup holds it has pulled off.
+PULLED_OFF_M = 0.02
 #: What the held object touches moves at most this many times the tool's speed ...
 PUSHED_SPEED_FACTOR = 2.0
 #: ... or this many m/s, whichever is more (a nudge, a topple, a short slide).
@@ -82,6 +87,12 @@ class Effector:
         self.held: int | None = None
         self.last_held: int | None = None
         self._held_offset: tuple = ((0, 0, 0), (0, 0, 0, 1))
+        #: A hinged item (sim.hinged) is held by the piece the cup sealed on, through a fixed
+        #: constraint of the seal's pull: placed each step, the whole body would move as one
+        #: and the other pieces could not sag.
+        self._held_link = -1
+        self._held_constraint: int | None = None
+        self._link_under_cup = -1
         self.suction_on = False
         self.last_seal = SealResult(False, 0.0, "off")
         self._sealed_at: np.ndarray | None = None  # where the cup was when its vacuum went on
@@ -99,8 +110,14 @@ class Effector:
         p.resetBasePositionAndOrientation(self.rod, pos, orn, physicsClientId=self.client)
         if self.held is not None:
             obj_pos, obj_orn = p.multiplyTransforms(pos, orn, *self._held_offset)
-            p.resetBasePositionAndOrientation(self.held, obj_pos, obj_orn, physicsClientId=self.client)
-            p.resetBaseVelocity(self.held, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+            if self._held_constraint is not None and self._pulled_off():
+                self._let_go()
+            elif self._held_constraint is not None:
+                p.changeConstraint(self._held_constraint, obj_pos, obj_orn, maxForce=self._held_pull(),
+                                   physicsClientId=self.client)
+            else:
+                p.resetBasePositionAndOrientation(self.held, obj_pos, obj_orn, physicsClientId=self.client)
+                p.resetBaseVelocity(self.held, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
         self.position, self.orientation = position, orientation
 
     def hold_still(self) -> None:
@@ -194,6 +211,7 @@ class Effector:
         hit = p.rayTest(start.tolist(), (start + (reach + 0.002) * a).tolist(), physicsClientId=self.client)[0]
         if hit[0] < 0 or hit[0] in (self.body, self.rod):
             return None, None
+        self._link_under_cup = hit[1]
         return hit[0], np.asarray(hit[3])
 
     def activate_suction(self, masses: dict[int, float], porous: dict[int, bool]) -> SealResult:
@@ -215,14 +233,36 @@ class Effector:
         self.last_seal = seal
         self._sealed_at = self.position.copy()
         if seal.sealed:
+            hinged = p.getNumJoints(body, physicsClientId=self.client) > 0
+            self._held_link = self._link_under_cup if hinged else -1
             inv_p, inv_q = p.invertTransform(self.position.tolist(), self.orientation.tolist())
-            obj_p, obj_q = p.getBasePositionAndOrientation(body, physicsClientId=self.client)
+            obj_p, obj_q = link_pose(self.client, body, self._held_link)
             self._held_offset = p.multiplyTransforms(inv_p, inv_q, obj_p, obj_q)
             self.held = body
             self.last_held = body
+            if hinged:
+                self._held_constraint = p.createConstraint(
+                    body, self._held_link, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], obj_p,
+                    childFrameOrientation=obj_q, physicsClientId=self.client)
+                p.changeConstraint(self._held_constraint, obj_p, obj_q, maxForce=self._held_pull(),
+                                   physicsClientId=self.client)
+                p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_WAKE_UP, physicsClientId=self.client)
             for link_body in (self.body, self.rod):
-                p.setCollisionFilterPair(link_body, body, -1, -1, 0, physicsClientId=self.client)
+                for link in links(self.client, body):
+                    p.setCollisionFilterPair(link_body, body, -1, link, 0, physicsClientId=self.client)
         return seal
+
+    def _pulled_off(self) -> bool:
+        """The held piece of a hinged item is more than `PULLED_OFF_M` from where the cup
+        holds it: what hangs on it, or what it is caught under, pulls harder than the seal."""
+        where = np.asarray(link_pose(self.client, self.held, self._held_link)[0])
+        target = np.asarray(p.multiplyTransforms(self.position.tolist(), self.orientation.tolist(),
+                                                 *self._held_offset)[0])
+        return float(np.linalg.norm(where - target)) > PULLED_OFF_M
+
+    def _held_pull(self) -> float:
+        """The most the seal pulls with, newtons: its vacuum over the cup's area."""
+        return self.last_seal.vacuum_kpa * 1000.0 * self.cup.area
 
     def vacuum_kpa(self) -> float:
         """The physical vacuum under the cup now: the seal's while it holds an object or
@@ -240,11 +280,20 @@ class Effector:
     def release(self) -> int | None:
         """Vacuum off: the held object (if any) is free again and falls under physics."""
         self.suction_on = False
+        body = self._let_go()
+        self.last_seal = SealResult(False, 0.0, "off")
+        self._sealed_at = None
+        return body
+
+    def _let_go(self) -> int | None:
+        """The held object is free again (the vacuum as it is: on, the open cup leaks)."""
         body = self.held
         if body is not None:
             for link_body in (self.body, self.rod):
-                p.setCollisionFilterPair(link_body, body, -1, -1, 1, physicsClientId=self.client)
+                for link in links(self.client, body):
+                    p.setCollisionFilterPair(link_body, body, -1, link, 1, physicsClientId=self.client)
+        if self._held_constraint is not None:
+            p.removeConstraint(self._held_constraint, physicsClientId=self.client)
+            self._held_constraint = None
         self.held = None
-        self.last_seal = SealResult(False, 0.0, "off")
-        self._sealed_at = None
         return body

@@ -19,7 +19,12 @@ is rebuilt identically on any machine, and whenever the item's files change):
    inwards, wholly or in patches: from above, the cameras saw through the flashlight's
    or the band-aid box's top to the inside of its bottom, a flat patch at the floor that
    got no grasp. The visual mesh's faces are turned outwards (`sim.meshes.outward`).
-5. Holes: the scans miss what the turntable capture never saw (the tissue box's and the
+5. Flat deformable items (the table cloth, the face cloth, the gloves, the balloons) are
+   cut into 2 or 3 pieces on hinges (`sim.hinged`): a piece's collision shape is the convex
+   hull of its part of the scan, its visual that part of the baked mesh, each in its
+   link's frame (`visual-K.obj`, `collision-K.obj`); `visual.obj` and `collision.obj` still
+   hold the whole item.
+6. Holes: the scans miss what the turntable capture never saw (the tissue box's and the
    DVD's sides, the flashlight's ends), and physics has a solid there. Behind the scan
    the visual holds the collision hulls (`sim.hull`), `BACKING_INSET` inwards and in the
    product's colour: a camera looking into a hole sees that solid, not the floor behind
@@ -45,9 +50,12 @@ import cv2
 import numpy as np
 
 from sim.arc_items import CYLINDER_PROXIES, ItemError, ItemInfo
+from sim.hinged import HingePlan, hinge_plan, link_origin
+from sim.hinged import urdf_text as hinged_urdf_text
 from sim.hull import HullError, convex_hull, inset
 from sim.meshes import (
     MeshError,
+    TexturedMesh,
     bake_atlas,
     box_mesh,
     cylinder_mesh,
@@ -55,6 +63,7 @@ from sim.meshes import (
     dominant_colour,
     read_obj,
     outward,
+    slab,
     transformed,
     with_untextured,
     write_obj,
@@ -62,7 +71,7 @@ from sim.meshes import (
 from sim.pb import p
 
 #: Bump when what `prepare` writes changes: old caches are then ignored.
-PREP_VERSION = 8
+PREP_VERSION = 9
 #: Faces kept of a scanned mesh (the scans have 1,500 to 24,000).
 MAX_FACES = 2500
 #: Side of each material's tile in the texture atlas, pixels (the scans' frames are 640x480).
@@ -75,6 +84,8 @@ CONVEX_TYPES = frozenset({"box", "book", "clamshell", "wrapped", "cylinder"})
 #: How far (metres, along its vertex normals) each collision hull sits inside the scan in
 #: the visual: where the scan lies within this of the hull, the scan's texture shows.
 BACKING_INSET = 0.003
+#: A hinged piece collides as the hull of its scan points farthest out along this many directions.
+HULL_DIRECTIONS = 200
 #: Product photo as a proxy's texture, pixels.
 PROXY_TEXTURE = 256
 #: V-HACD settings: at most 16 hulls (depth 4) of 32 vertices each keep contacts cheap:
@@ -153,6 +164,10 @@ def _build(item: ItemInfo, out: Path) -> None:
     files = _prepared(out)
     if item.mesh:
         scan = _scanned_mesh(item)
+        plan = hinge_plan(_robust_extent(scan), item.type)
+        if plan is not None:
+            _build_hinged(item, out, scan, plan)
+            return
         if item.type not in CONVEX_TYPES:
             shell = str(out / "scan.obj")
             write_obj(scan, shell)
@@ -171,17 +186,74 @@ def _build(item: ItemInfo, out: Path) -> None:
                                           "collision.obj"))
 
 
+def _build_hinged(item: ItemInfo, out: Path, scan, plan: HingePlan) -> None:
+    """A flat deformable item's pieces (`sim.hinged`): each collides as the convex hull of
+    its part of the scan and shows its part of the baked mesh, backed by that hull."""
+    files = _prepared(out)
+    shell = str(out / "scan.obj")
+    write_obj(scan, shell)
+    _convex_decomposition(shell, files.collision, str(out / "vhacd.log"))  # the whole item's, for the backing
+    mesh, texture = _baked(item, _backed(outward(scan), _hull_points(files.collision)))
+    outer = (-np.inf,) + plan.cuts[1:-1] + (np.inf,)  # the end pieces keep what lies beyond the robust box
+    bounds = list(zip(outer[:-1], outer[1:]))
+    cv2.imwrite(files.texture, cv2.cvtColor(texture, cv2.COLOR_RGB2BGR))
+    write_obj(mesh, files.visual, "texture.png")
+    visuals, collisions = [], []
+    for k, (lo, hi) in enumerate(bounds):
+        shift = -link_origin(plan, k)
+        visuals.append(f"visual-{k}.obj")
+        collisions.append(f"collision-{k}.obj")
+        write_obj(transformed(slab(mesh, plan.axis, lo, hi), 1.0, shift), str(out / visuals[-1]), "texture.png")
+        points = _extreme_points(slab(scan, plan.axis, lo, hi).vertices, HULL_DIRECTIONS)
+        write_obj(transformed(_point_mesh(points), 1.0, shift), str(out / collisions[-1]))
+    Path(files.urdf).write_text(hinged_urdf_text(item.name, item.weight, plan, visuals, collisions))
+
+
+def _extreme_points(points: np.ndarray, directions: int) -> np.ndarray:
+    """The points farthest out along `directions` directions spread evenly round a sphere:
+    corners of their convex hull, and a hull of them all but as large. pybullet's contact
+    tests visit every vertex of a hull, so few keep them cheap (a piece of the table
+    cloth: 2,300 scan points to about 60)."""
+    k = np.arange(directions) + 0.5
+    polar, turn = np.arccos(1 - 2 * k / directions), np.pi * (1 + 5 ** 0.5) * k
+    dirs = np.stack([np.cos(turn) * np.sin(polar), np.sin(turn) * np.sin(polar), np.cos(polar)], axis=1)
+    pts = np.asarray(points, dtype=np.float64)
+    return pts[np.unique(np.argmax(pts @ dirs.T, axis=0))]
+
+
+def _point_mesh(points: np.ndarray) -> TexturedMesh:
+    """Points as a mesh that pybullet collides as their convex hull: a fan of triangles
+    that uses every point (degenerate faces; only the vertices matter to a convex shape)."""
+    n = len(points)
+    faces = np.stack([np.zeros(n - 2, dtype=np.int64), np.arange(1, n - 1), np.arange(2, n)], axis=1)
+    return TexturedMesh(np.asarray(points, dtype=np.float64), np.zeros((1, 2)), faces, np.zeros_like(faces),
+                        np.zeros(len(faces), dtype=np.int64), ["hull"])
+
+
 def _scanned_mesh(item: ItemInfo):
-    """The scan, scaled to the item's size, centred and decimated."""
+    """The scan, scaled to the item's size, centred on its robust box and decimated."""
     try:
         mesh = read_obj(item.mesh)  # type: ignore[arg-type]
     except MeshError as exc:
         raise ItemError(f"item {item.name}: {exc}") from exc
-    used = mesh.vertices[np.unique(mesh.faces)]
-    lo, hi = np.percentile(used, 1, axis=0), np.percentile(used, 99, axis=0)
+    lo, hi = _robust_box(mesh)
     scale = max(item.dimensions) / float(np.max(hi - lo))
     mesh = transformed(mesh, scale, -(lo + hi) / 2)
     return decimate(mesh, MAX_FACES)
+
+
+def _robust_box(mesh) -> tuple[np.ndarray, np.ndarray]:
+    """The 1st and 99th percentile of the used vertices along each axis (a scan's stray
+    spikes left out)."""
+    used = mesh.vertices[np.unique(mesh.faces)]
+    return np.percentile(used, 1, axis=0), np.percentile(used, 99, axis=0)
+
+
+def _robust_extent(mesh) -> tuple[float, float, float]:
+    """The scan's size along its own axes, which need not be in `info.json`'s order (the
+    table cloth's 40 cm runs along the scan's x, `info.json` lists it second)."""
+    lo, hi = _robust_box(mesh)
+    return tuple(float(v) for v in hi - lo)  # type: ignore[return-value]
 
 
 def _hull_points(obj_file: str) -> list[np.ndarray]:

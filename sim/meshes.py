@@ -232,6 +232,47 @@ def transformed(mesh: TexturedMesh, scale: float, offset: np.ndarray) -> Texture
                         mesh.face_material, mesh.materials, dict(mesh.textures))
 
 
+def slab(mesh: TexturedMesh, axis: int, low: float, high: float) -> TexturedMesh:
+    """The part of the mesh between two planes across `axis` (low <= v[axis] <= high).
+
+    A triangle that crosses a plane is cut there (its texture coordinates interpolated):
+    a decimated flat scan has triangles that span the whole item, so keeping whole faces
+    would give every slab the item's full length."""
+    verts: list[np.ndarray] = []
+    uvs: list[np.ndarray] = []
+    faces: list[list[int]] = []
+    materials: list[int] = []
+    for tri, tri_uv, material in zip(mesh.faces, mesh.face_uvs, mesh.face_material):
+        poly = [(mesh.vertices[i], mesh.uvs[t]) for i, t in zip(tri, tri_uv)]
+        poly = _clip(_clip(poly, axis, low, keep_above=True), axis, high, keep_above=False)
+        if len(poly) < 3:
+            continue
+        first = len(verts)
+        verts += [v for v, _ in poly]
+        uvs += [t for _, t in poly]
+        for k in range(1, len(poly) - 1):  # a convex polygon as a fan
+            faces.append([first, first + k, first + k + 1])
+            materials.append(int(material))
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    return TexturedMesh(np.asarray(verts, dtype=np.float64).reshape(-1, 3), np.asarray(uvs, dtype=np.float64).reshape(-1, 2),
+                        f, f.copy(), np.asarray(materials, dtype=mesh.face_material.dtype), list(mesh.materials),
+                        dict(mesh.textures))
+
+
+def _clip(poly: list, axis: int, bound: float, keep_above: bool) -> list:
+    """Sutherland-Hodgman against one plane: the polygon's (vertex, uv) corners on the kept side."""
+    out = []
+    for (a, ta), (b, tb) in zip(poly, poly[1:] + poly[:1]):
+        a_in = a[axis] >= bound if keep_above else a[axis] <= bound
+        b_in = b[axis] >= bound if keep_above else b[axis] <= bound
+        if a_in:
+            out.append((a, ta))
+        if a_in != b_in:
+            t = (bound - a[axis]) / (b[axis] - a[axis])
+            out.append((a + t * (b - a), ta + t * (tb - ta)))
+    return out
+
+
 def with_untextured(mesh: TexturedMesh, vertices: np.ndarray, faces: np.ndarray) -> TexturedMesh:
     """`mesh` and more triangles (`faces` index `vertices`) that no camera saw: their
     texture coordinates are "none" (-1), so `bake_atlas` gives them the fallback colour."""

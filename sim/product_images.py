@@ -20,6 +20,7 @@ import cv2
 from sim.layout import CameraSpec
 from sim.objects import ObjectSpec
 from sim.render import render
+from sim.hinged import body_aabb
 from sim.world import apply_look
 
 LIGHT_BACKDROP = (255, 255, 255)
@@ -59,7 +60,7 @@ def _alone(spec: ObjectSpec):
     try:
         body = p.loadURDF(spec.urdf, [0, 0, 0], globalScaling=spec.scale, physicsClientId=client)
         apply_look(client, body, spec, {})
-        lo, hi = (np.asarray(v) for v in p.getAABB(body, physicsClientId=client))
+        lo, hi = body_aabb(client, body)
         yield client, (lo + hi) / 2, float(np.linalg.norm(hi - lo)) / 2
     finally:
         p.disconnect(client)

@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from sim.hinged import body_com
 from sim.pb import p
 
 GRAVITY = 9.81
@@ -111,7 +112,7 @@ def evaluate_seal(client: int, body: int, contact_point: np.ndarray, approach: n
     lip_leak = float(np.sum(segment * gaps))
     leak = lip_leak + (cup.porosity * cup.area if porous else 0.0)
     vacuum = cup.vacuum_for(leak)
-    com = np.asarray(p.getBasePositionAndOrientation(body, physicsClientId=client)[0])
+    com = body_com(client, body)
     lever_vec = com - np.asarray(contact_point)
     g = np.array([0.0, 0.0, -1.0])
     weight = mass * GRAVITY

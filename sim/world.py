@@ -15,6 +15,7 @@ import numpy as np
 from sim.pb import p, run_to_end
 
 from sim.effector import Effector
+from sim.hinged import body_aabb, links, set_hinge_friction
 from sim.jaws import JawGripper
 from sim.layout import BinSpec, CameraSpec, CellLayout, overhead_cameras
 from sim.objects import ObjectSpec
@@ -55,12 +56,14 @@ def apply_look(client: int, body: int, spec: ObjectSpec, textures: dict[str, int
 
     `textures` caches loaded images by path, so each is loaded once per client."""
     if spec.texture is None:
-        p.changeVisualShape(body, -1, rgbaColor=[*spec.color, 1.0], physicsClientId=client)
+        for link in links(client, body):
+            p.changeVisualShape(body, link, rgbaColor=[*spec.color, 1.0], physicsClientId=client)
         return
     if spec.texture not in textures:
         textures[spec.texture] = p.loadTexture(spec.texture, physicsClientId=client)
-    p.changeVisualShape(body, -1, textureUniqueId=textures[spec.texture], rgbaColor=[1, 1, 1, 1],
-                        physicsClientId=client)
+    for link in links(client, body):
+        p.changeVisualShape(body, link, textureUniqueId=textures[spec.texture], rgbaColor=[1, 1, 1, 1],
+                            physicsClientId=client)
 
 
 @dataclass
@@ -183,7 +186,7 @@ class SimWorld:
             orn = p.getQuaternionFromEuler([roll + self.rng.normal(0, 0.1), pitch + self.rng.normal(0, 0.1), yaw])
             self.add_object(spec, (x, y, self._pile_top(bin_spec) + 0.15), orn, settle_steps=0)
             body = self.body_of(spec.name)
-            lo, hi = p.getAABB(body, physicsClientId=self.client)
+            lo, hi = body_aabb(self.client, body)
             if hi[1] - lo[1] > 0.6 * sy:  # too long for the bin's width: turned to lie along its length
                 orn = self._turned_to_fit(body, orn)
                 p.resetBasePositionAndOrientation(body, (x, y, self._pile_top(bin_spec) + 0.15), orn,
@@ -217,7 +220,7 @@ class SimWorld:
             turn = p.getQuaternionFromEuler([0.0, 0.0, float(yaw)])
             orn = p.multiplyTransforms([0, 0, 0], turn, [0, 0, 0], orientation)[1]
             p.resetBasePositionAndOrientation(body, pos, orn, physicsClientId=self.client)
-            lo, hi = p.getAABB(body, physicsClientId=self.client)
+            lo, hi = body_aabb(self.client, body)
             if hi[1] - lo[1] < best_width - 1e-4:
                 best, best_width = tuple(orn), hi[1] - lo[1]
         return best
@@ -227,7 +230,7 @@ class SimWorld:
         top = bin_spec.center[2]
         for name, obj in self.objects.items():
             if bin_spec.contains(self.position(name)):
-                top = max(top, p.getAABB(obj.body, physicsClientId=self.client)[1][2])
+                top = max(top, body_aabb(self.client, obj.body)[1][2])
         return top
 
     def add_object(self, spec: ObjectSpec, position, orientation=(0.0, 0.0, 0.0, 1.0), settle_steps: int = 120) -> None:
@@ -236,9 +239,14 @@ class SimWorld:
             raise ValueError(f"the scene already has an object named {spec.name!r}")
         body = p.loadURDF(spec.urdf, list(position), list(orientation), globalScaling=spec.scale,
                           physicsClientId=self.client)
-        p.changeDynamics(body, -1, mass=spec.mass, lateralFriction=spec.friction,
-                         contactStiffness=OBJECT_CONTACT_STIFFNESS,
-                         contactDamping=2.0 * np.sqrt(OBJECT_CONTACT_STIFFNESS * spec.mass), physicsClientId=self.client)
+        parts = links(self.client, body)  # one, or a hinged item's pieces (sim.hinged)
+        shares = [p.getDynamicsInfo(body, link, physicsClientId=self.client)[0] for link in parts]
+        for link, share in zip(parts, shares):
+            mass = spec.mass * share / sum(shares) if len(parts) > 1 else spec.mass
+            p.changeDynamics(body, link, mass=mass, lateralFriction=spec.friction,
+                             contactStiffness=OBJECT_CONTACT_STIFFNESS,
+                             contactDamping=2.0 * np.sqrt(OBJECT_CONTACT_STIFFNESS * mass), physicsClientId=self.client)
+        set_hinge_friction(self.client, body)
         apply_look(self.client, body, spec, self._textures)
         self.objects[spec.name] = SimObject(spec, body)
         self.step(settle_steps)

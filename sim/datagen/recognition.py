@@ -39,6 +39,7 @@ from sim.product_images import studio_images
 from sim.product_pool import pool_product
 from sim.render import cam_to_world, intrinsics_matrix, render
 from sim.sensors import rgbd_sensor
+from sim.hinged import body_aabb
 from sim.world import apply_look
 
 FORMAT = "pickfirst.recognition/1"
@@ -166,7 +167,7 @@ def _hold_at(client: int, body: int, tcp: np.ndarray, rng: np.random.Generator) 
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)
     p.resetBasePositionAndOrientation(body, [0, 0, 0], q.tolist(), physicsClientId=client)
-    lo, hi = (np.asarray(v) for v in p.getAABB(body, physicsClientId=client))
+    lo, hi = body_aabb(client, body)
     for _ in range(30):
         x, y = lo[:2] + (0.2 + 0.6 * rng.random(2)) * (hi[:2] - lo[:2])
         hit = p.rayTest([x, y, hi[2] + 0.05], [x, y, lo[2] - 0.05], physicsClientId=client)[0]
