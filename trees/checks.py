@@ -14,7 +14,7 @@ from py_trees.common import Status
 
 from trees.base import TaskBehaviour
 from trees.by_weight import entries_by_weight
-from trees.tools import holding, put_back, rise_to_travel_height, stop_holding
+from trees.tools import holding, let_go_over_a_location, put_back, rise_to_travel_height
 
 
 
@@ -247,7 +247,7 @@ def put_back_and_check(behaviour: TaskBehaviour, reason: str, where: str, **even
 def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, name_by_weight: bool):
     task = behaviour.task
     cell = task.cell
-    yield from stop_holding(cell)
+    yield from let_go_over_a_location(cell, behaviour.source(), task.motion)
     yield from rise_to_travel_height(cell, task.motion)
     yield cell.arm.start_home()  # out of the way, and by then what fell has landed on a scale
     source = behaviour.source()

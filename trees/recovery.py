@@ -29,7 +29,7 @@ from hal.errors import HalError, ProtectiveStop
 from hal.interfaces import Arm, LifecycleState, ParallelGripper, SuctionCup
 from trees.base import TaskBehaviour
 from trees.checks import put_back_and_check, report_drop
-from trees.tools import holding, rise_to_travel_height, stop_holding
+from trees.tools import holding, let_go_over_a_location, rise_to_travel_height
 
 BACKOFF_S = (0.05, 0.2, 0.8)  # waits before each reconnect attempt
 LATCH_POLL_S = 0.5  # while latched, how often the tree looks for the acknowledgement
@@ -118,8 +118,9 @@ class RecoverDevice(TaskBehaviour):
         if not held:
             # as a failed grasp does: let go where the tool is before it rises, so what the
             # fingers caught without the gripper seeing it stays there (a jaw timeout had
-            # pinched a sponge that the reading missed, and the arm carried it home and out)
-            yield from stop_holding(cell)
+            # pinched a sponge that the reading missed, and the arm carried it home and out);
+            # jaws away from every location go back over the source first
+            yield from let_go_over_a_location(cell, self.source(), motion)
         yield from rise_to_travel_height(cell, motion)  # slowly out of the clutter first
         reason = f"{self.read('fault').device} fault"
         if holding(cell):  # still holding: back where it came from, then start over

@@ -98,6 +98,27 @@ def stop_holding(cell: Cell) -> Routine:
     cell.arm.hold(None)
 
 
+def over_location(cell: Cell, xy) -> str | None:
+    """The location whose opening is under the point `xy`, or None (over the floor)."""
+    x, y = float(xy[0]), float(xy[1])
+    for name, loc in cell.locations.items():
+        cx, cy = loc.center[0], loc.center[1]
+        if abs(x - cx) <= loc.size[0] / 2 and abs(y - cy) <= loc.size[1] / 2:
+            return name
+    return None
+
+
+def let_go_over_a_location(cell: Cell, source: str, motion) -> Routine:
+    """`stop_holding`, but jaws open only over a location: fingers whose gap fell under the
+    gripper's detection threshold may still pinch something thin (a pair of gloves by an
+    edge, 1.4 mm apart), and opened at the recognition station it fell out of the cell.
+    Elsewhere the jaws are carried back over `source` and lowered into it first."""
+    if gripping(cell) and over_location(cell, cell.arm.pose().xyz) is None:
+        yield from put_back(cell, source, motion)
+    else:
+        yield from stop_holding(cell)
+
+
 def back_out(cell: Cell, motion) -> Routine:
     """From wherever the tool stopped (in the clutter, after a fault or a stop), back it
     out along its own axis, as the lift does: up to `motion.approach_distance` at the

@@ -19,7 +19,7 @@ from py_trees.common import Status
 from hal.errors import HalError
 from trees.base import TaskBehaviour
 from trees.checks import put_back_and_check
-from trees.tools import gripping, holding, rise_to_travel_height, stop_holding
+from trees.tools import gripping, holding, let_go_over_a_location, rise_to_travel_height
 
 
 class _StopCondition(TaskBehaviour):
@@ -98,7 +98,7 @@ class PutDownHeld(TaskBehaviour):
             reason = self.task.ending or "wind down"
             yield from put_back_and_check(self, reason, f"when put back ({reason})")
         elif gripping(cell) or cell.suction.reading().on:
-            yield from stop_holding(cell)
+            yield from let_go_over_a_location(cell, source, motion)
         yield from rise_to_travel_height(cell, motion)
         yield cell.arm.start_home()
         self.feedback_message = f"put back into {source}, arm home" if held else "nothing held, arm home"

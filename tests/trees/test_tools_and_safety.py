@@ -17,7 +17,7 @@ from trees.context import MotionSettings
 from trees.primitives import PRIMITIVES
 from trees.recovery import create_recovery_tree
 from trees.base import TaskBehaviour
-from trees.tools import can_grasp, gripping, let_go, tool_for, use_tool
+from trees.tools import can_grasp, gripping, let_go, let_go_over_a_location, over_location, tool_for, use_tool
 
 from scripted_devices import ScriptedArm
 from ticking import run_to_end
@@ -127,3 +127,41 @@ def test_a_refused_motion_is_put_down_not_recovered(scripted):
     assert task.cell.arm.at.position == (0.6, 0.0, 0.55) and task.cell.suction.calls[-1] == "off"
     assert task.cell.arm.state.value == "active"
     assert py_trees.blackboard.Blackboard.get("/task/refusal") is None
+
+
+class JawsThatSeeNothing(Jaws):
+    """Fingers 1.4 mm apart, under the detection threshold (a glove pinched by an edge); each
+    opening notes where the arm was."""
+
+    def __init__(self, arm):
+        super().__init__()
+        self.arm, self.opened_at = arm, []
+
+    def _open(self, width):
+        self.opened_at.append(self.arm.at.position)
+        return super()._open(width)
+
+    def _close_jaws(self, force):
+        return GripperReading(0.0014, False, 0.0)
+
+    def _reading(self):
+        return GripperReading(0.0014, False, 0.0)
+
+
+def test_jaws_that_report_nothing_open_only_over_a_location(scripted):
+    """At the recognition station, off every bin, the jaws are carried over the source and
+    lowered into it before they open: what they may still pinch falls back into the tote,
+    not out of the cell. Over a bin they open where they are."""
+    task, cell, arm = tool_cell(scripted)
+    jaws = JawsThatSeeNothing(arm)
+    cell = Cell({"arm": arm, "suction": cell.suction, "jaws": jaws}, cell.locations, cell.recognition)
+    cell.start()
+    run_routine(use_tool(cell, "gripper", MotionSettings()))
+    arm.at = Pose((0.6, 0.0, 0.5), arm.at.orientation)  # presenting to the recognition cameras
+    run_routine(let_go_over_a_location(cell, "tote", MotionSettings()))
+    x, y, z = jaws.opened_at[-1]
+    assert over_location(cell, (x, y)) == "tote" and z < 0.1  # lowered onto the tote's floor, then opened
+    arm.at = Pose((0.0, 0.5, 0.35), arm.at.orientation)  # over bin-a
+    arm.log.clear()
+    run_routine(let_go_over_a_location(cell, "tote", MotionSettings()))
+    assert jaws.opened_at[-1] == (0.0, 0.5, 0.35) and arm.log == []  # opened in place
