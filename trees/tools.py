@@ -146,9 +146,16 @@ def rise_to_travel_height(cell: Cell, motion) -> Routine:
 
 def carry_over(cell: Cell, spot: np.ndarray, motion) -> Routine:
     """Up to travel height (out of the clutter slowly) and over `spot`, holding the object
-    as the tool needs."""
-    yield from rise_to_travel_height(cell, motion)
-    yield from carry(cell, above(spot, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
+    as the tool needs. From higher up (the recognition station) it stays at that height:
+    what hangs from the tool goes over the piles, not through them, and the guarded
+    descent that follows (`lower_and_release`) stops where it first touches (a table cloth
+    held by one end hangs 26 cm below the cup; carried from the station at travel height
+    it caught on the tote's pile and was pulled off the cup)."""
+    height = float(cell.arm.pose().xyz[2])
+    if height <= motion.safe_z:
+        yield from rise_to_travel_height(cell, motion)
+        height = motion.safe_z
+    yield from carry(cell, above(spot, height).xyz, jaws_speed=motion.carry_speed_jaws)
 
 
 def put_back(cell: Cell, location: str, motion) -> Routine:

@@ -170,3 +170,16 @@ def test_what_left_the_source_with_the_object_and_fell_into_the_destination_is_t
     assert kinds(events).count("unseen_change") == 1
     assert dict(events)["unseen_change"] == {"location": "tote", "change_g": -200.0, "item": "unknown",
                                              "other": "bin-a"}
+
+
+def test_from_above_travel_height_the_object_goes_across_at_that_height_then_down_guarded(placing):
+    """From the recognition station (here home, 0.55 m up) the held object crosses to the
+    bin at the height it is at and goes down from there by the guarded descent, which
+    stops where it first touches: a cloth hanging 26 cm below the cup was dragged through
+    the tote's pile at travel height."""
+    task, _, _ = placing(seen("cup", 0.9), arrives_g=200.0)
+    log = task.cell.arm.log
+    (kind0, (x0, y0, z0)), (kind1, (x1, y1, z1)) = log[0], log[1]
+    assert kind0 == "move_to" and z0 == pytest.approx(0.55)  # across, high
+    assert task.cell.locations["bin-a"].center[1] - 0.2 <= y0  # over bin-a
+    assert kind1 == "guarded_move" and (x1, y1) == pytest.approx((x0, y0)) and z1 < 0.1  # then down, guarded
