@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.hinged import link_pose, links
+from sim.hinged import link_pose, links, still
 from sim.motion_profile import fractions
 from sim.pb import p, run_to_end
 
@@ -111,7 +111,7 @@ class Effector:
         if self.held is not None:
             obj_pos, obj_orn = p.multiplyTransforms(pos, orn, *self._held_offset)
             if self._held_constraint is not None and self._pulled_off():
-                self._let_go()
+                still(self.client, self._let_go())
             elif self._held_constraint is not None:
                 p.changeConstraint(self._held_constraint, obj_pos, obj_orn, maxForce=self._held_pull(),
                                    physicsClientId=self.client)

@@ -152,6 +152,15 @@ def body_com(client: int, body: int) -> np.ndarray:
     return masses @ centres / masses.sum()
 
 
+def still(client: int, body: int) -> None:
+    """Stop every piece of the body: what the cup's constraint drove into a pile pulls off
+    with the constraint's momentum (a 45 g piece under the seal's 27 N gains 2.5 m/s in
+    one step), not as a cloth slipping off a cup would."""
+    p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=client)
+    for j in range(p.getNumJoints(body, physicsClientId=client)):
+        p.resetJointState(body, j, p.getJointState(body, j, physicsClientId=client)[0], 0.0, physicsClientId=client)
+
+
 def link_pose(client: int, body: int, link: int) -> tuple[tuple, tuple]:
     """World position and orientation of a link's centre of mass (the base's for -1)."""
     if link < 0:
