@@ -20,10 +20,11 @@ is rebuilt identically on any machine, and whenever the item's files change):
    or the band-aid box's top to the inside of its bottom, a flat patch at the floor that
    got no grasp. The visual mesh's faces are turned outwards (`sim.meshes.outward`).
 5. Flat deformable items (the table cloth, the face cloth, the gloves, the balloons) are
-   cut into 2 or 3 pieces on hinges (`sim.hinged`): a piece's collision shape is the convex
-   hull of its part of the scan, its visual that part of the baked mesh, each in its
-   link's frame (`visual-K.obj`, `collision-K.obj`); `visual.obj` and `collision.obj` still
-   hold the whole item.
+   cut into 2 or 3 pieces on hinges (`sim.hinged`): a piece collides as the convex hull
+   of its part of the scan (the points farthest out along `HULL_DIRECTIONS` directions),
+   and shows its part of the baked mesh, each in its link's frame (`visual-K.obj`,
+   `collision-K.obj`); `visual.obj` holds the whole item, `collision.obj` the whole
+   item's V-HACD hulls (the backing, step 6).
 6. Holes: the scans miss what the turntable capture never saw (the tissue box's and the
    DVD's sides, the flashlight's ends), and physics has a solid there. Behind the scan
    the visual holds the collision hulls (`sim.hull`), `BACKING_INSET` inwards and in the
@@ -187,17 +188,18 @@ def _build(item: ItemInfo, out: Path) -> None:
 
 
 def _build_hinged(item: ItemInfo, out: Path, scan, plan: HingePlan) -> None:
-    """A flat deformable item's pieces (`sim.hinged`): each collides as the convex hull of
-    its part of the scan and shows its part of the baked mesh, backed by that hull."""
+    """A flat deformable item's pieces (`sim.hinged`): each collides as the hull of its
+    part of the scan's outermost points and shows its part of the baked mesh, which is
+    backed by the whole item's V-HACD hulls as an irregular item's is."""
     files = _prepared(out)
     shell = str(out / "scan.obj")
     write_obj(scan, shell)
     _convex_decomposition(shell, files.collision, str(out / "vhacd.log"))  # the whole item's, for the backing
     mesh, texture = _baked(item, _backed(outward(scan), _hull_points(files.collision)))
-    outer = (-np.inf,) + plan.cuts[1:-1] + (np.inf,)  # the end pieces keep what lies beyond the robust box
-    bounds = list(zip(outer[:-1], outer[1:]))
     cv2.imwrite(files.texture, cv2.cvtColor(texture, cv2.COLOR_RGB2BGR))
     write_obj(mesh, files.visual, "texture.png")
+    outer = (-np.inf,) + plan.cuts[1:-1] + (np.inf,)  # the end pieces keep what lies beyond the robust box
+    bounds = list(zip(outer[:-1], outer[1:]))
     visuals, collisions = [], []
     for k, (lo, hi) in enumerate(bounds):
         shift = -link_origin(plan, k)
@@ -213,7 +215,7 @@ def _extreme_points(points: np.ndarray, directions: int) -> np.ndarray:
     """The points farthest out along `directions` directions spread evenly round a sphere:
     corners of their convex hull, and a hull of them all but as large. pybullet's contact
     tests visit every vertex of a hull, so few keep them cheap (a piece of the table
-    cloth: 2,300 scan points to about 60)."""
+    cloth: 2,300 scan points to 20-27)."""
     k = np.arange(directions) + 0.5
     polar, turn = np.arccos(1 - 2 * k / directions), np.pi * (1 + 5 ** 0.5) * k
     dirs = np.stack([np.cos(turn) * np.sin(polar), np.sin(turn) * np.sin(polar), np.cos(polar)], axis=1)
