@@ -32,8 +32,11 @@ ROD_RADIUS = 0.012
 CONTACT_MARGIN = 0.0005
 #: How far (metres) the cup may move from where its vacuum went on and still press on that surface.
 PRESSED_TOLERANCE = 0.003
-#: A hinged item's held piece this far (metres) from where the cup holds it has pulled off.
+#: A hinged item's held piece this far (metres) from where the cup holds it has pulled off ...
 PULLED_OFF_M = 0.02
+#: ... beyond this many of the cup's steps: the constraint trails a moving cup by about four
+#: (1.7 cm at 1 m/s: lifts at travel speed "pulled off" cloths that nothing held back).
+TRAIL_STEPS = 6
 #: What the held object touches moves at most this many times the tool's speed ...
 PUSHED_SPEED_FACTOR = 2.0
 #: ... or this many m/s, whichever is more (a nudge, a topple, a short slide).
@@ -110,7 +113,7 @@ class Effector:
         p.resetBasePositionAndOrientation(self.rod, pos, orn, physicsClientId=self.client)
         if self.held is not None:
             obj_pos, obj_orn = p.multiplyTransforms(pos, orn, *self._held_offset)
-            if self._held_constraint is not None and self._pulled_off():
+            if self._held_constraint is not None and self._pulled_off(float(np.linalg.norm(position - self.position))):
                 still(self.client, self._let_go())
             elif self._held_constraint is not None:
                 p.changeConstraint(self._held_constraint, obj_pos, obj_orn, maxForce=self._held_pull(),
@@ -252,13 +255,15 @@ class Effector:
                     p.setCollisionFilterPair(link_body, body, -1, link, 0, physicsClientId=self.client)
         return seal
 
-    def _pulled_off(self) -> bool:
+    def _pulled_off(self, step: float) -> bool:
         """The held piece of a hinged item is more than `PULLED_OFF_M` from where the cup
-        holds it: what hangs on it, or what it is caught under, pulls harder than the seal."""
+        holds it, beyond the `TRAIL_STEPS` steps of `step` metres that pybullet's constraint
+        trails a moving target by: what hangs on it, or what it is caught under, pulls
+        harder than the seal."""
         where = np.asarray(link_pose(self.client, self.held, self._held_link)[0])
         target = np.asarray(p.multiplyTransforms(self.position.tolist(), self.orientation.tolist(),
                                                  *self._held_offset)[0])
-        return float(np.linalg.norm(where - target)) > PULLED_OFF_M
+        return float(np.linalg.norm(where - target)) > PULLED_OFF_M + TRAIL_STEPS * step
 
     def _held_pull(self) -> float:
         """The most the seal pulls with, newtons: its vacuum over the cup's area."""

@@ -122,3 +122,16 @@ def test_a_piece_caught_under_something_pulls_off_the_cup(cloth_world):
     assert world.held_object() is None
     assert world.effector.vacuum_kpa() < 20  # the open cup, as a real one that lost its seal
     assert world.position("table_cloth")[2] < 0.1
+
+
+@needs_items
+def test_a_cloth_carried_at_travel_speed_stays_on_the_cup(cloth_world):
+    """pybullet's constraint trails a moving cup by a few steps (1.7 cm at 1 m/s): that lag
+    is not a cloth pulling off (lifts at travel speed lost every cloth they carried)."""
+    world, _ = cloth_world
+    _seal_at(world, 0.0)
+    world.effector.move((0.0, 0.0, 0.35), DOWN, 0.1, False, world.obstacles())
+    world.effector.move((0.6, 0.0, 0.35), DOWN, 1.5, False, world.obstacles())
+    world.step(30)
+    assert world.held_object() == "table_cloth"
+    assert world.position("table_cloth")[0] == pytest.approx(0.6, abs=0.01)
