@@ -136,8 +136,8 @@ def set_hinge_friction(client: int, body: int, stiffness: float = HINGE_STIFFNES
     """Each hinge resists with `stiffness` times the torque its piece's weight puts on it
     when held flat (pybullet's default joint motor, as a bounded-force brake)."""
     for j in range(p.getNumJoints(body, physicsClientId=client)):
-        mass = p.getDynamicsInfo(body, j, physicsClientId=client)[0]
-        lever = float(np.linalg.norm(p.getDynamicsInfo(body, j, physicsClientId=client)[3]))
+        info = p.getDynamicsInfo(body, j, physicsClientId=client)
+        mass, lever = info[0], float(np.linalg.norm(info[3]))  # the piece's COM from its hinge
         p.setJointMotorControl2(body, j, p.VELOCITY_CONTROL, targetVelocity=0.0,
                                 force=stiffness * mass * GRAVITY * lever, physicsClientId=client)
 

@@ -163,12 +163,10 @@ def _prepared(folder: Path) -> PreparedItem:
 
 def _build(item: ItemInfo, out: Path) -> None:
     files = _prepared(out)
+    plan = None
     if item.mesh:
         scan = _scanned_mesh(item)
-        plan = hinge_plan(_robust_extent(scan), item.type)
-        if plan is not None:
-            _build_hinged(item, out, scan, plan)
-            return
+        plan = hinge_plan(_robust_extent(scan), item.type)  # flat deformables: never CONVEX_TYPES
         if item.type not in CONVEX_TYPES:
             shell = str(out / "scan.obj")
             write_obj(scan, shell)
@@ -183,32 +181,27 @@ def _build(item: ItemInfo, out: Path) -> None:
         write_obj(mesh, files.collision)
     cv2.imwrite(files.texture, cv2.cvtColor(texture, cv2.COLOR_RGB2BGR))
     write_obj(mesh, files.visual, "texture.png")
-    Path(files.urdf).write_text(urdf_text(item.name, item.weight, "visual.obj",
-                                          "collision.obj"))
+    if plan is not None:
+        _write_pieces(item, out, scan, mesh, plan)
+    else:
+        Path(files.urdf).write_text(urdf_text(item.name, item.weight, "visual.obj",
+                                              "collision.obj"))
 
 
-def _build_hinged(item: ItemInfo, out: Path, scan, plan: HingePlan) -> None:
-    """A flat deformable item's pieces (`sim.hinged`): each collides as the hull of its
-    part of the scan's outermost points and shows its part of the baked mesh, which is
-    backed by the whole item's V-HACD hulls as an irregular item's is."""
-    files = _prepared(out)
-    shell = str(out / "scan.obj")
-    write_obj(scan, shell)
-    _convex_decomposition(shell, files.collision, str(out / "vhacd.log"))  # the whole item's, for the backing
-    mesh, texture = _baked(item, _backed(outward(scan), _hull_points(files.collision)))
-    cv2.imwrite(files.texture, cv2.cvtColor(texture, cv2.COLOR_RGB2BGR))
-    write_obj(mesh, files.visual, "texture.png")
+def _write_pieces(item: ItemInfo, out: Path, scan, mesh, plan: HingePlan) -> None:
+    """A flat deformable item's pieces (`sim.hinged`) and their URDF: each piece collides as
+    the hull of its part of the scan's outermost points and shows its part of the baked
+    `mesh` (backed, as an irregular item's is, by the whole item's V-HACD hulls)."""
     outer = (-np.inf,) + plan.cuts[1:-1] + (np.inf,)  # the end pieces keep what lies beyond the robust box
-    bounds = list(zip(outer[:-1], outer[1:]))
     visuals, collisions = [], []
-    for k, (lo, hi) in enumerate(bounds):
+    for k, (lo, hi) in enumerate(zip(outer[:-1], outer[1:])):
         shift = -link_origin(plan, k)
         visuals.append(f"visual-{k}.obj")
         collisions.append(f"collision-{k}.obj")
         write_obj(transformed(slab(mesh, plan.axis, lo, hi), 1.0, shift), str(out / visuals[-1]), "texture.png")
         points = _extreme_points(slab(scan, plan.axis, lo, hi).vertices, HULL_DIRECTIONS)
         write_obj(transformed(_point_mesh(points), 1.0, shift), str(out / collisions[-1]))
-    Path(files.urdf).write_text(hinged_urdf_text(item.name, item.weight, plan, visuals, collisions))
+    Path(_prepared(out).urdf).write_text(hinged_urdf_text(item.name, item.weight, plan, visuals, collisions))
 
 
 def _extreme_points(points: np.ndarray, directions: int) -> np.ndarray:

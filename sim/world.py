@@ -241,8 +241,9 @@ class SimWorld:
                           physicsClientId=self.client)
         parts = links(self.client, body)  # one, or a hinged item's pieces (sim.hinged)
         shares = [p.getDynamicsInfo(body, link, physicsClientId=self.client)[0] for link in parts]
+        total = sum(shares)
         for link, share in zip(parts, shares):
-            mass = spec.mass * share / sum(shares) if len(parts) > 1 else spec.mass
+            mass = spec.mass * share / total if len(parts) > 1 else spec.mass
             p.changeDynamics(body, link, mass=mass, lateralFriction=spec.friction,
                              contactStiffness=OBJECT_CONTACT_STIFFNESS,
                              contactDamping=2.0 * np.sqrt(OBJECT_CONTACT_STIFFNESS * mass), physicsClientId=self.client)
