@@ -51,6 +51,13 @@ NOVEL_ITEMS: tuple[str, ...] = (
 )
 #: Mesh containers a cup cannot seal on (the paper: suctionable only at their tag).
 POROUS_ITEMS = frozenset({"marbles", "mesh_cup"})
+#: The card tied to a porous item, where a cup still seals: its corners as (column, row)
+#: pixels of the item's top.jpg, read off the photo (the marbles' 5 x 8 cm card on the
+#: net; the mesh cup's label is smaller than the cup). `sim.item_assets.seal_tag` puts
+#: it on the proxy's face that shows the photo from above.
+SEAL_TAGS: dict[str, tuple[tuple[int, int], ...]] = {
+    "marbles": ((128, 182), (290, 150), (352, 338), (182, 392)),
+}
 #: Transparent: a depth camera sees little of them.
 TRANSPARENT_ITEMS = frozenset({"plastic_wine_glass"})
 #: Proxies (items without a scan) built as upright cylinders instead of boxes.
@@ -202,8 +209,9 @@ def item_spec(item: ItemInfo, assets=None) -> ObjectSpec:
     """An item as a sim object: its URDF (preprocessed, cached), real weight, type's friction."""
     if assets is None:
         from sim.item_assets import prepare as assets
+    from sim.item_assets import seal_tag
     prepared = assets(item)
     return ObjectSpec(name=item.name, urdf=prepared.urdf, mass=item.weight, color=(1.0, 1.0, 1.0),
                       porous=item.porous, known=item.known, texture=prepared.texture,
                       friction=item.friction, photo=item.photo, item_type=item.type,
-                      transparent=item.name in TRANSPARENT_ITEMS)
+                      transparent=item.name in TRANSPARENT_ITEMS, seal_tag=seal_tag(item))

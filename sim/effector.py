@@ -24,7 +24,7 @@ from sim.hinged import link_pose, links, still
 from sim.motion_profile import fractions
 from sim.pb import p, run_to_end
 
-from sim.suction_model import CupSpec, SealResult, evaluate_seal
+from sim.suction_model import CupSpec, SealResult, SealTag, evaluate_seal
 
 CUP_LENGTH = 0.04
 ROD_LENGTH = 0.30
@@ -217,8 +217,10 @@ class Effector:
         self._link_under_cup = hit[1]
         return hit[0], np.asarray(hit[3])
 
-    def activate_suction(self, masses: dict[int, float], porous: dict[int, bool]) -> SealResult:
-        """Switch the vacuum on; seal and attach if the surface under the cup allows it."""
+    def activate_suction(self, masses: dict[int, float], porous: dict[int, bool],
+                         tags: dict[int, SealTag] | None = None) -> SealResult:
+        """Switch the vacuum on; seal and attach if the surface under the cup allows it
+        (`tags`: where porous bodies still seal, `World.seal_tags`)."""
         self.suction_on = True
         if self.held is not None:
             return self.last_seal
@@ -230,7 +232,8 @@ class Effector:
         here_p, here_q = self.position, self.orientation
         self._place(np.array([0.0, 0.0, 50.0]), here_q)
         try:
-            seal = evaluate_seal(self.client, body, point, self.axis(), masses[body], porous[body], self.cup)
+            seal = evaluate_seal(self.client, body, point, self.axis(), masses[body], porous[body], self.cup,
+                                 (tags or {}).get(body))
         finally:
             self._place(here_p, here_q)
         self.last_seal = seal

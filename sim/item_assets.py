@@ -50,7 +50,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sim.arc_items import CYLINDER_PROXIES, ItemError, ItemInfo
+from sim.arc_items import CYLINDER_PROXIES, SEAL_TAGS, ItemError, ItemInfo
 from sim.hinged import HingePlan, hinge_plan, link_origin
 from sim.hinged import urdf_text as hinged_urdf_text
 from sim.hull import HullError, convex_hull, inset
@@ -70,6 +70,7 @@ from sim.meshes import (
     write_obj,
 )
 from sim.pb import p
+from sim.suction_model import SealTag
 
 #: Bump when what `prepare` writes changes: old caches are then ignored.
 PREP_VERSION = 9
@@ -296,15 +297,34 @@ def _proxy_visual(item: ItemInfo):
             mesh = cylinder_mesh(dims[1], dims[2], dims[0])
     else:
         mesh = box_mesh(tuple(item.dimensions))  # type: ignore[arg-type]
+    photo, _ = _product_photo(item)
+    photo = cv2.resize(photo, (PROXY_TEXTURE, PROXY_TEXTURE), interpolation=cv2.INTER_AREA)
+    return mesh, cv2.cvtColor(photo, cv2.COLOR_BGR2RGB)
+
+
+def _product_photo(item: ItemInfo) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    """The item's photo (BGR) cropped to the product out of the black backdrop, and the
+    crop's (first row, first column, rows, columns) in the photo."""
     photo = cv2.imread(item.photo, cv2.IMREAD_COLOR)
     if photo is None:
         raise ItemError(f"item {item.name}: {item.photo}: not a readable image")
-    lit = np.argwhere(photo.max(axis=2) > 40)  # the product, cropped out of the black backdrop
-    if len(lit):
-        (r0, c0), (r1, c1) = lit.min(axis=0), lit.max(axis=0)
-        photo = photo[r0:r1 + 1, c0:c1 + 1]
-    photo = cv2.resize(photo, (PROXY_TEXTURE, PROXY_TEXTURE), interpolation=cv2.INTER_AREA)
-    return mesh, cv2.cvtColor(photo, cv2.COLOR_BGR2RGB)
+    lit = np.argwhere(photo.max(axis=2) > 40)
+    (r0, c0), (r1, c1) = (lit.min(axis=0), lit.max(axis=0)) if len(lit) else ((0, 0), np.subtract(photo.shape[:2], 1))
+    return photo[r0:r1 + 1, c0:c1 + 1], (int(r0), int(c0), int(r1 - r0 + 1), int(c1 - c0 + 1))
+
+
+def seal_tag(item: ItemInfo) -> SealTag | None:
+    """Where a cup seals on a porous box proxy (`SEAL_TAGS`), on its +z face, which shows
+    the cropped photo as a top view (`box_mesh`: the photo's columns run along +x, its rows
+    along -y); None for every other item."""
+    corners = SEAL_TAGS.get(item.name)
+    if corners is None or item.mesh is not None or item.name in CYLINDER_PROXIES:
+        return None
+    _, (r0, c0, rows, cols) = _product_photo(item)
+    sx, sy, sz = (d / 2 for d in item.dimensions)
+    polygon = tuple((float(-sx + 2 * sx * (c - c0) / cols), float(sy - 2 * sy * (r - r0) / rows))
+                    for c, r in corners)
+    return SealTag(polygon, float(sz))
 
 
 def _convex_decomposition(visual: str, collision: str, log_file: str) -> None:

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet_data
 
+from sim.suction_model import SealTag
+
 # Well-separated hues, so that a person (and a colour-based baseline) tells them apart.
 PALETTE: tuple[tuple[str, tuple[float, float, float]], ...] = (
     ("red", (0.85, 0.12, 0.10)),
@@ -59,6 +61,7 @@ class ObjectSpec:
     photo: str | None = None  # a real product photo (ARC items' top.jpg)
     item_type: str = "blob"  # ARC item type (box, book, ...), "blob" for random_urdfs shapes
     transparent: bool = False  # depth cameras see (almost) nothing of it
+    seal_tag: SealTag | None = None  # porous: where a cup can still seal (the marbles' card)
 
 
 def data_path(*parts: str) -> str:

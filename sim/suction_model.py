@@ -12,7 +12,9 @@ lip radius. The lip's gap at each ray is its hit's distance from the plane fitte
 the ring, less what the bellows lip conforms (`lip_compliance`); a ray that misses the
 object (the cup hangs over an edge) is a gap of `open_gap`; a surface tilted more than
 the bellows follow (`max_normal_angle`) lifts the lip on one side. A porous material
-(a mesh bag) lets `porosity` of the cup's area through. The cup holds the object only
+(a mesh bag) lets `porosity` of the cup's area through, less the share of the probes
+that land on its tag (`SealTag`: the paper card tied to the marbles' net seals, the net
+around it does not). The cup holds the object only
 when the vacuum is enough to detect a seal (`min_vacuum_kpa`), to carry its weight with
 a margin (vacuum x cup area >= `pull_margin` x weight), and to resist the torque of the
 weight about the cup (centre of mass off its axis) up to `torque_capacity` at full
@@ -60,6 +62,35 @@ class CupSpec:
 
 
 @dataclass(frozen=True)
+class SealTag:
+    """A sealable card on a porous item: a convex polygon on one flat face of its mesh, in
+    the body's frame (metres): the face is the plane z = `face_z`, the polygon its (x, y)
+    corners in order. A probe within `depth_tolerance` of that plane and inside the
+    polygon lands on the card."""
+
+    polygon: tuple[tuple[float, float], ...]
+    face_z: float
+    depth_tolerance: float = 0.005
+
+    def covers(self, local_points: np.ndarray) -> np.ndarray:
+        """Which of the (N, 3) points in the body's frame lie on the card."""
+        pts = np.asarray(local_points, dtype=float).reshape(-1, 3)
+        poly = np.asarray(self.polygon, dtype=float)
+        on_face = np.abs(pts[:, 2] - self.face_z) <= self.depth_tolerance
+        centre = poly.mean(axis=0)
+        inside = np.ones(len(pts), dtype=bool)
+        for a, b in zip(poly, np.roll(poly, -1, axis=0)):  # convex: on the centre's side of every edge
+            edge = b - a
+            side = edge[0] * (centre[1] - a[1]) - edge[1] * (centre[0] - a[0])
+            inside &= (edge[0] * (pts[:, 1] - a[1]) - edge[1] * (pts[:, 0] - a[0])) * side >= 0
+        return on_face & inside
+
+    def scaled(self, factor: float) -> "SealTag":
+        return SealTag(tuple((x * factor, y * factor) for x, y in self.polygon), self.face_z * factor,
+                       self.depth_tolerance)
+
+
+@dataclass(frozen=True)
 class SealResult:
     sealed: bool
     vacuum_kpa: float  # the physical vacuum under the cup (the sensor adds its noise)
@@ -78,8 +109,9 @@ def _perpendicular_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def evaluate_seal(client: int, body: int, contact_point: np.ndarray, approach: np.ndarray,
-                  mass: float, porous: bool, cup: CupSpec = CupSpec()) -> SealResult:
-    """Probe the surface of `body` around `contact_point`, the cup moving along `approach`."""
+                  mass: float, porous: bool, cup: CupSpec = CupSpec(), tag: SealTag | None = None) -> SealResult:
+    """Probe the surface of `body` around `contact_point`, the cup moving along `approach`;
+    a porous body leaks through all of the cup's area but what its `tag` covers."""
     a = np.asarray(approach, dtype=float)
     a /= np.linalg.norm(a)
     e1, e2 = _perpendicular_basis(a)
@@ -110,7 +142,8 @@ def evaluate_seal(client: int, body: int, contact_point: np.ndarray, approach: n
     gaps = np.minimum(gaps, cup.open_gap)
     segment = 2 * np.pi * cup.radius / cup.rim_rays
     lip_leak = float(np.sum(segment * gaps))
-    leak = lip_leak + (cup.porosity * cup.area if porous else 0.0)
+    porous_leak = cup.porosity * cup.area * _porous_share(client, body, hits, tag) if porous else 0.0
+    leak = lip_leak + porous_leak
     vacuum = cup.vacuum_for(leak)
     com = body_com(client, body)
     lever_vec = com - np.asarray(contact_point)
@@ -120,12 +153,23 @@ def evaluate_seal(client: int, body: int, contact_point: np.ndarray, approach: n
     capacity = cup.torque_capacity * vacuum / cup.max_vacuum_kpa
     holds = (vacuum >= cup.min_vacuum_kpa and vacuum * 1000.0 * cup.area >= cup.pull_margin * weight
              and torque <= capacity)
-    reason = "ok" if holds else _largest_cause(porous, not all(on_body), angle > cup.max_normal_angle,
+    reason = "ok" if holds else _largest_cause(porous_leak, not all(on_body), angle > cup.max_normal_angle,
                                                lip_leak, vacuum, cup, torque > capacity)
     return SealResult(holds, vacuum, reason, angle, deviation, torque, leak)
 
 
-def _largest_cause(porous: bool, edge: bool, tilted: bool, lip_leak: float, vacuum: float, cup: CupSpec,
+def _porous_share(client: int, body: int, hits, tag: SealTag | None) -> float:
+    """The share of the cup's probes (centre and lip) not on `tag`: all of them without one."""
+    if tag is None:
+        return 1.0
+    pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=client)
+    rot = np.asarray(p.getMatrixFromQuaternion(orn), dtype=float).reshape(3, 3)
+    points = np.array([h[3] for h in hits if h[0] == body], dtype=float).reshape(-1, 3)
+    on_tag = int(tag.covers((points - np.asarray(pos)) @ rot).sum())
+    return 1.0 - on_tag / len(hits)
+
+
+def _largest_cause(porous_leak: float, edge: bool, tilted: bool, lip_leak: float, vacuum: float, cup: CupSpec,
                    peels: bool) -> str:
     if vacuum >= cup.min_vacuum_kpa:
         return "torque" if peels else "weight"
@@ -133,6 +177,6 @@ def _largest_cause(porous: bool, edge: bool, tilted: bool, lip_leak: float, vacu
         return "edge"
     if tilted:
         return "angle"
-    if porous and lip_leak < cup.porosity * cup.area:
+    if porous_leak > 0 and lip_leak < porous_leak:
         return "porous"
     return "rough"

@@ -21,6 +21,7 @@ from sim.layout import BinSpec, CameraSpec, CellLayout, overhead_cameras
 from sim.objects import ObjectSpec
 from sim.render import render
 from sim.sensors import rgbd_sensor
+from sim.suction_model import SealTag
 
 log = logging.getLogger(__name__)
 
@@ -368,6 +369,11 @@ class SimWorld:
     def porous(self) -> dict[int, bool]:
         return {o.body: o.spec.porous for o in self.objects.values()}
 
+    def seal_tags(self) -> dict[int, SealTag]:
+        """The porous objects' sealable tags, in their bodies' frames (at the spec's scale)."""
+        return {o.body: o.spec.seal_tag.scaled(o.spec.scale) for o in self.objects.values()
+                if o.spec.seal_tag is not None}
+
     def obstacles(self) -> list[int]:
         return self.static_bodies + [o.body for o in self.objects.values()]
 
@@ -411,7 +417,7 @@ class SimWorld:
 
     def activate_suction(self):
         """Vacuum on at the suction effector; -> the seal model's verdict."""
-        seal = self.effector.activate_suction(self.masses(), self.porous())
+        seal = self.effector.activate_suction(self.masses(), self.porous(), self.seal_tags())
         self.note_picked()
         return seal
 

@@ -78,7 +78,7 @@ def try_suction(scene: Scene, body: int, point: np.ndarray, normal: np.ndarray) 
         out = e.move(np.asarray(point) + OVERSHOOT * axis, q, SPEED, True, world.obstacles())
         if out.hit and out.travelled <= 0.0:
             return False, "blocked"
-        seal = e.activate_suction(world.masses(), world.porous())
+        seal = e.activate_suction(world.masses(), world.porous(), world.seal_tags())
         if not seal.sealed:
             return False, seal.reason
         if e.held != body:
@@ -170,7 +170,7 @@ def seal_labels(scene: Scene, view: int, stride: int) -> np.ndarray:
     world = scene.world
     p.restoreState(scene.state, physicsClientId=world.client)
     world.effector.teleport(np.array([0.0, 0.0, 50.0]), (1.0, 0.0, 0.0, 0.0))  # no tool in the rays' way
-    masses, porous = world.masses(), world.porous()
+    masses, porous, tags = world.masses(), world.porous(), world.seal_tags()
     starts, ends = pixel_rays(capture.spec, pixels)
     hit, points, normals = cast(world.client, starts, ends)
     try:
@@ -179,7 +179,7 @@ def seal_labels(scene: Scene, view: int, stride: int) -> np.ndarray:
             if body not in bodies:
                 continue
             seal = evaluate_seal(world.client, body, point, -np.asarray(normal, dtype=float), masses[body],
-                                 porous[body], world.effector.cup)
+                                 porous[body], world.effector.cup, tags.get(body))
             v0, u0 = max(0, v - half), max(0, u - half)
             cell = seg[v0:v0 + stride, u0:u0 + stride] == seg[v, u]
             patch = label[v0:v0 + stride, u0:u0 + stride]

@@ -1,7 +1,12 @@
 """The seal model: suction holds only where the physics of a cup would."""
+import cv2
 import numpy as np
 import pytest
 
+from sim.arc_items import SEAL_TAGS, default_items_folder, item_spec, read_items
+from sim.layout import default_layout
+from sim.suction_model import SealTag
+from sim.world import SimWorld
 from trees.motion import orientation_for_axis
 
 DOWN = np.array([0.0, 0.0, -1.0])
@@ -98,3 +103,80 @@ def test_vacuum_falls_by_degrees_and_no_cause_has_a_level_of_its_own(cube_world)
         assert max(levels[name]) - min(levels[name]) > 1.0, levels  # by degrees, not one code
     for v in levels["porous"]:  # a porous top reads like some edge and some tilt
         assert min(levels["edge"]) < v < max(levels["edge"]) and min(levels["tilt"]) < v < max(levels["tilt"]), levels
+
+
+# The marbles' net leaks, its card does not (sim.arc_items.SEAL_TAGS).
+
+ITEMS = default_items_folder()
+needs_items = pytest.mark.skipif(not ITEMS.is_dir(), reason=f"ARC items not found at {ITEMS} (set PICKFIRST_ARC_DATA)")
+MARBLES_HALF_HEIGHT = 0.0425
+
+
+def test_a_tag_covers_what_lies_on_its_face_inside_its_corners():
+    tag = SealTag(((-0.02, -0.01), (0.02, -0.01), (0.02, 0.01), (-0.02, 0.01)), face_z=0.04)
+    points = np.array([[0.0, 0.0, 0.04], [0.019, 0.009, 0.042], [0.021, 0.0, 0.04], [0.0, 0.0, 0.03],
+                       [0.0, -0.011, 0.04]])
+    assert tag.covers(points).tolist() == [True, True, False, False, False]
+    assert tag.scaled(2.0).covers(points * 2.0).tolist() == [True, True, False, False, False]
+
+
+@needs_items
+def test_the_marbles_tag_is_where_their_photo_shows_the_card():
+    photo = cv2.imread(str(ITEMS / "marbles" / "top.jpg"))
+    hsv = cv2.cvtColor(photo, cv2.COLOR_BGR2HSV)
+    paper = (hsv[..., 2] > 170) & (hsv[..., 1] < 40)
+    card = np.zeros(photo.shape[:2], np.uint8)
+    cv2.fillConvexPoly(card, np.array(SEAL_TAGS["marbles"], np.int32), 1)
+    net = (card == 0) & (photo.max(axis=2) > 40)
+    assert paper[card > 0].mean() > 0.8 > 0.5 > paper[net].mean()  # white card; the net, marbles and knot around it
+
+
+@pytest.fixture
+def marbles_world():
+    worlds: list[SimWorld] = []
+
+    def make(upside_down: bool = False) -> SimWorld:
+        spec = item_spec(read_items().get("marbles"))
+        world = SimWorld(default_layout(), [], seed=0, settle_steps=0)
+        world.add_object(spec, (0.0, 0.0, 0.1), settle_steps=0)
+        turn = (1.0, 0.0, 0.0, 0.0) if upside_down else (0.0, 0.0, 0.0, 1.0)
+        world.set_pose("marbles", (0.0, 0.0, MARBLES_HALF_HEIGHT), turn)
+        world.step(30)
+        worlds.append(world)
+        return world
+
+    yield make
+    for w in worlds:
+        w.close()
+
+
+def _suck_at(world: SimWorld, xy):
+    e = world.effector
+    q = orientation_for_axis(DOWN)
+    e.move((xy[0], xy[1], 0.2), q, 0.5, False, world.obstacles())
+    assert e.move((xy[0], xy[1], 0.0), q, 0.2, True, world.obstacles()).hit
+    return world.activate_suction()
+
+
+@needs_items
+def test_the_cup_seals_on_the_marbles_card_and_leaks_on_their_net(marbles_world):
+    world = marbles_world()
+    tag = item_spec(read_items().get("marbles")).seal_tag
+    on_card = np.mean(tag.polygon, axis=0)
+    seal = _suck_at(world, on_card)
+    assert seal.sealed and seal.vacuum_kpa > 40, seal
+    world.effector.move((*on_card, 0.35), world.effector.orientation, 0.5, False, world.obstacles())
+    assert world.held_object() == "marbles" and world.position("marbles")[2] > 0.25
+    for xy in ((-0.04, -0.04), (0.04, 0.04)):  # on the net, clear of the card
+        world = marbles_world()
+        seal = _suck_at(world, xy)
+        assert not seal.sealed and seal.reason == "porous" and seal.vacuum_kpa < 15, (xy, seal)
+
+
+@needs_items
+def test_the_marbles_card_face_down_leaves_nothing_to_seal_on(marbles_world):
+    world = marbles_world(upside_down=True)
+    tag = item_spec(read_items().get("marbles")).seal_tag
+    x, y = np.mean(tag.polygon, axis=0)
+    seal = _suck_at(world, (x, -y))  # over where the card lies, under the bag
+    assert not seal.sealed and seal.reason == "porous", seal
