@@ -85,10 +85,12 @@ class PlaceInStorage(TaskBehaviour):
                 where = yield from self._not_there(entry, bin_name, mass, unidentified_source)
             self.feedback_message = f"{name or 'unknown'} did not stay in {bin_name}: {where}"
             return
+        contradicted = expected is not None and abs(gained - expected) > self.task.policy.recheck_gain_kg
         if recognition is not None and (
-                entry == self.task.state.UNKNOWN or recognition.measured_mass is None
-                or (expected is not None and abs(gained - expected) > self.task.policy.recheck_gain_kg)):
-            self._identify_by_gain(entry, bin_name, recognition, gained)
+                entry == self.task.state.UNKNOWN or recognition.measured_mass is None or contradicted):
+            renamed = self._identify_by_gain(entry, bin_name, recognition, gained)
+            if contradicted and not renamed and unidentified_source and entry != self.task.state.UNKNOWN:
+                self._unname(entry, bin_name, gained, expected)
         lost = recognition.measured_mass if recognition is not None else None  # what the source lost in this pick
         missing = 0.0 if lost is None else lost - gained
         if missing * 1000.0 > self.task.policy.back_in_source_g:
@@ -141,19 +143,32 @@ class PlaceInStorage(TaskBehaviour):
             return f"in {where} (by its scale)"
         return f"back in {where} " + ("(by its scale)" if grams is not None else "(assumed: its scale gave no reading)")
 
-    def _identify_by_gain(self, entry: str, bin_name: str, recognition, gained_kg: float) -> None:
+    def _identify_by_gain(self, entry: str, bin_name: str, recognition, gained_kg: float) -> bool:
         """Name an object recognized without confidence or weight, or against the destination's
         scale, by the destination's gain together with what the cameras saw; the tracker entry
-        is renamed when that is at least `policy.rename_confidence` sure, else it keeps what it
-        was told."""
+        is renamed when that is at least `policy.rename_confidence` sure (-> True), else it keeps
+        what it was told (-> False)."""
         masses = self.candidate_masses()
         result = identify(recognition.visual_distance, gained_kg, masses,
                           visual_temperature=self.task.recognizer.temperature)
         if result.name is None or result.confidence < self.task.policy.rename_confidence or result.name == entry:
-            return  # a second opinion overrides the first only when it is clearly better founded
+            return False  # a second opinion overrides the first only when it is clearly better founded
         self.task.state.rename(bin_name, entry, result.name, self.task.clock.now())
         self.task.emit("identified", bin=bin_name, was=entry, name=result.name,
                        confidence=round(float(result.confidence), 4), by="destination scale")
+        return True
+
+    def _unname(self, entry: str, bin_name: str, gained_kg: float, expected_kg: float) -> None:
+        """The destination's scale weighed the object that arrived, and it is not what it was
+        named (more than `policy.recheck_gain_kg` off the name's catalog mass; a right name is
+        within a few grams), while its gain names nothing surely: it is tracked as
+        unidentified, which is true, rather than as a name the scale refutes (fault-mix seed
+        19393: the toothbrushes, 68 g, named the 94 g mouse traps by a source weight 23 g too
+        high, put the mouse traps in a bin's list while they had left the cell)."""
+        state = self.task.state
+        state.rename(bin_name, entry, state.UNKNOWN, self.task.clock.now())
+        self.task.emit("unidentified", bin=bin_name, was=entry, gained_kg=round(gained_kg, 4),
+                       expected_kg=round(expected_kg, 4), by="destination scale")
 
     def _moved(self, name: str | None, bin_name: str):
         """Tell the state tracker the object is in `bin_name` (the moment it is let go)."""

@@ -183,3 +183,17 @@ def test_from_above_travel_height_the_object_goes_across_at_that_height_then_dow
     assert kind0 == "move_to" and z0 == pytest.approx(0.55)  # across, high
     assert task.cell.locations["bin-a"].center[1] - 0.2 <= y0  # over bin-a
     assert kind1 == "guarded_move" and (x1, y1) == pytest.approx((x0, y0)) and z1 < 0.1  # then down, guarded
+
+
+def test_a_name_the_destinations_gain_refutes_without_naming_another_is_tracked_as_unidentified(placing):
+    """Named the cup (200 g) by a spoiled source weight; the bin gained 352 g, between the
+    mug (350 g) and the jar (354 g): the entry says unidentified, not the refuted cup."""
+    masses = (("cup", 0.2), ("mug", 0.35), ("jar", 0.354))
+    distances = {"cup": 0.10, "mug": 0.11, "jar": 0.11}
+    task, events, _ = placing(seen("cup", 0.9, distances=distances), arrives_g=352.0, masses=masses)
+    assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": ["unknown"]}
+    assert dict(events)["unidentified"] == {"bin": "bin-a", "was": "cup", "gained_kg": 0.352,
+                                            "expected_kg": 0.2, "by": "destination scale"}
+    task, events, _ = placing(seen("cup", 0.9, distances=distances), arrives_g=352.0, masses=masses,
+                              tote=("cup", "mug", "jar"))  # a pick's source lists names: the entry keeps one
+    assert task.state.snapshot()["bin-a"] == ["cup"] and "unidentified" not in kinds(events)
