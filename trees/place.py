@@ -88,8 +88,8 @@ class PlaceInStorage(TaskBehaviour):
         contradicted = expected is not None and abs(gained - expected) > self.task.policy.recheck_gain_kg
         if recognition is not None and (
                 entry == self.task.state.UNKNOWN or recognition.measured_mass is None or contradicted):
-            renamed = self._identify_by_gain(entry, bin_name, recognition, gained)
-            if contradicted and not renamed and unidentified_source and entry != self.task.state.UNKNOWN:
+            settled = self._identify_by_gain(entry, bin_name, recognition, gained)
+            if contradicted and not settled and unidentified_source and entry != self.task.state.UNKNOWN:
                 self._unname(entry, bin_name, gained, expected)
         lost = recognition.measured_mass if recognition is not None else None  # what the source lost in this pick
         missing = 0.0 if lost is None else lost - gained
@@ -146,13 +146,15 @@ class PlaceInStorage(TaskBehaviour):
     def _identify_by_gain(self, entry: str, bin_name: str, recognition, gained_kg: float) -> bool:
         """Name an object recognized without confidence or weight, or against the destination's
         scale, by the destination's gain together with what the cameras saw; the tracker entry
-        is renamed when that is at least `policy.rename_confidence` sure (-> True), else it keeps
-        what it was told (-> False)."""
+        is renamed when that is at least `policy.rename_confidence` sure, else it keeps what it
+        was told. True when the gain settles the name (renamed, or the same name that sure)."""
         masses = self.candidate_masses()
         result = identify(recognition.visual_distance, gained_kg, masses,
                           visual_temperature=self.task.recognizer.temperature)
-        if result.name is None or result.confidence < self.task.policy.rename_confidence or result.name == entry:
+        if result.name is None or result.confidence < self.task.policy.rename_confidence:
             return False  # a second opinion overrides the first only when it is clearly better founded
+        if result.name == entry:
+            return True
         self.task.state.rename(bin_name, entry, result.name, self.task.clock.now())
         self.task.emit("identified", bin=bin_name, was=entry, name=result.name,
                        confidence=round(float(result.confidence), 4), by="destination scale")

@@ -197,3 +197,11 @@ def test_a_name_the_destinations_gain_refutes_without_naming_another_is_tracked_
     task, events, _ = placing(seen("cup", 0.9, distances=distances), arrives_g=352.0, masses=masses,
                               tote=("cup", "mug", "jar"))  # a pick's source lists names: the entry keeps one
     assert task.state.snapshot()["bin-a"] == ["cup"] and "unidentified" not in kinds(events)
+
+
+def test_a_name_the_gain_is_off_from_but_still_settles_stays(placing):
+    """25 g more than the cup's 200 g (something light fell in with it), and the mug is
+    350 g: the gain still names the cup surely, so the entry keeps its name."""
+    task, events, _ = placing(seen("cup", 0.9), arrives_g=225.0)
+    assert task.state.snapshot()["bin-a"] == ["cup"]
+    assert "unidentified" not in kinds(events) and "identified" not in kinds(events)
