@@ -64,8 +64,6 @@ class PlannerConfig:
     suppression_radius: float = 0.02  # metres: no retry of a primitive this close to its failure
     leak_suppression_radius: float = 0.06  # metres: ...and this close after a leak (contact, partial vacuum)
     leaky_look_factor: float = 0.2  # suction spots the colour of a surface that leaked score this much
-    failed_grasp_radius: float = 0.06  # metres: grasps down this close to a recent failed one...
-    failed_grasp_factor: float = 0.25  # ...score this much (tried after the others, not given up)
     alternatives: int = 3  # proposals handed to the tree per attempt (speed picking)
     alternative_spacing: float = 0.03  # metres between those alternatives
     suction_first_s: float = 180.0  # at the start of a task, grasp primitives are scaled by...

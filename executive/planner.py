@@ -16,13 +16,6 @@ each configurable in `[planner]`, all time from the injected clock:
   from one spot to the next; for the same reason, suction proposals on a surface of the
   colour a leak was seen on have their score scaled by `leaky_look_factor` (0.2) for the
   rest of the task (`note_leak` / `leak_factor`: the tree looks the colours up);
-- after a failed grasp down, grasps down within `failed_grasp_radius` (6 cm) of it score
-  `failed_grasp_factor` (0.25) for `failure_window_s`: pickfirst's too. The jaws failed
-  there on what the heightmap showed (a bag wider than the stroke, a cylinder the
-  fingers squeeze out, two objects read as one); the same geometry fails the same way.
-  In this session's 20-object runs (2026-12-24, 16 runs) 8 of 63 grasps down tried
-  within 6 cm of an earlier failed one held, against 110 of 185 elsewhere. Scaled, not
-  suppressed: an object that only such grasps reach is still tried, after the others;
 - speed picking: the tree gets up to `alternatives` proposals at least
   `alternative_spacing` (3 cm) apart, to try in quick succession.
 
@@ -39,7 +32,6 @@ import numpy as np
 from executive.clock import Clock
 from executive.config import PlannerConfig
 from perception.surface_colour import same_colour
-from perception.types import GRASP_DOWN
 
 GRASP_PRIMITIVES = ("grasp-down", "flush-grasp")
 SUCTION_PRIMITIVES = ("suction-down", "suction-side")
@@ -66,7 +58,6 @@ class Decision:
     suppressed: int
     explanation: list[dict[str, Any]] = field(default_factory=list)
     gammas: dict[str, float] = field(default_factory=dict)  # per primitive among the proposals
-    doubted: int = 0  # grasps down scaled for lying near a recent failed one
 
     @property
     def empty(self) -> bool:
@@ -99,17 +90,6 @@ class Planner:
                 return True
         return False
 
-    def near_failed_grasp(self, proposal: Any, now: float | None = None) -> bool:
-        """A grasp down within `failed_grasp_radius` of a grasp down that failed within the
-        failure window (docstring of this module)."""
-        if proposal.primitive != GRASP_DOWN:
-            return False
-        now = self.clock.now() if now is None else now
-        pos = np.asarray(proposal.position, dtype=float)
-        return any(a.primitive == GRASP_DOWN and not a.success and now - a.time <= self.config.failure_window_s
-                   and float(np.linalg.norm(pos - np.asarray(a.position))) < self.config.failed_grasp_radius
-                   for a in self.history)
-
     def start_task(self) -> None:
         """A new task starts now: the suction-first window opens again."""
         self.started_at = self.clock.now()
@@ -139,16 +119,12 @@ class Planner:
         now = self.clock.now()
         gammas = {prim: self.gamma(prim, now) for prim in sorted({p.primitive for p in proposals})}
         scored = []
-        suppressed = doubted = 0
+        suppressed = 0
         for prop in proposals:
             if self.suppressed(prop):
                 suppressed += 1
                 continue
-            weight = gammas[prop.primitive]
-            if self.near_failed_grasp(prop, now):
-                weight *= self.config.failed_grasp_factor
-                doubted += 1
-            scored.append((float(prop.score) * weight, prop))
+            scored.append((float(prop.score) * gammas[prop.primitive], prop))
         scored.sort(key=lambda sp: -sp[0])
         chosen: list[tuple[float, Any]] = []
         for score, prop in scored:
@@ -166,7 +142,7 @@ class Planner:
             for w, c in chosen
         ]
         return Decision([c for _, c in chosen], len(proposals), suppressed, explanation,
-                        {k: round(v, 4) for k, v in gammas.items()}, doubted)
+                        {k: round(v, 4) for k, v in gammas.items()})
 
     def record(self, proposal: Any, success: bool, reason: str = "") -> Attempt:
         """The outcome of a physical attempt: it feeds suppression (and the primitive's history)."""

@@ -45,7 +45,7 @@ class SelectProposal(TaskBehaviour):
         decision = self.task.planner.decide(self.bb.proposals)
         self.bb.decision = decision
         self.task.emit("decision", considered=decision.considered, suppressed=decision.suppressed,
-                       doubted=decision.doubted, gammas=decision.gammas, alternatives=decision.explanation)
+                       gammas=decision.gammas, alternatives=decision.explanation)
         if decision.empty:
             self.feedback_message = f"nothing to try ({decision.suppressed} of {decision.considered} suppressed)"
             return Status.FAILURE

@@ -166,20 +166,3 @@ def test_gammas_multiply_and_come_from_the_config():
     assert pl.gamma("grasp-down") == pytest.approx(0.8 * 0.6)
     pl.record(Prop((0.5, 0, 0), 0.5, "grasp-down"), True)  # successes don't count as failures
     assert pl.recent_failures("grasp-down") == 2
-
-
-def test_grasps_down_near_a_recent_failed_one_are_tried_after_the_others_not_given_up():
-    clock = ManualClock()
-    pl = Planner(PlannerConfig(suppression_radius=0.02, failed_grasp_radius=0.06, failed_grasp_factor=0.25,
-                               failure_window_s=180.0, suction_first_s=0.0), clock)
-    pl.record(Prop((0.0, 0.0, 0.1), 0.9, "grasp-down"), False, "closed on nothing")
-    near = Prop((0.04, 0.0, 0.1), 0.9, "grasp-down")  # the same object, most likely
-    elsewhere = Prop((0.2, 0.0, 0.1), 0.5, "grasp-down")
-    flush = Prop((-0.04, 0.0, 0.1), 0.6, "flush-grasp")  # another primitive: not doubted
-    d = pl.decide([near, elsewhere, flush])
-    assert d.alternatives == [flush, elsewhere, near] and d.doubted == 1 and d.suppressed == 0
-    assert d.explanation[2]["weighted"] == pytest.approx(0.9 * 0.25)
-    assert pl.decide([near]).alternatives == [near]  # alone, it is still tried
-    clock.advance(181.0)  # the geometry there has changed since
-    d = pl.decide([near, elsewhere, flush])
-    assert d.alternatives[0] is near and d.doubted == 0
