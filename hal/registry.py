@@ -79,6 +79,12 @@ class LocationInfo:
     cameras: list[str] = field(default_factory=list)
     scale: str | None = None
 
+    def covers(self, xy) -> bool:
+        """Whether the point `xy` (x, y in metres; more coordinates are ignored) lies over
+        the location's opening: what is let go there falls in."""
+        return (abs(float(xy[0]) - self.center[0]) <= self.size[0] / 2
+                and abs(float(xy[1]) - self.center[1]) <= self.size[1] / 2)
+
 
 @dataclass
 class BackendContext:

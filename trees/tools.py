@@ -100,12 +100,7 @@ def stop_holding(cell: Cell) -> Routine:
 
 def over_location(cell: Cell, xy) -> str | None:
     """The location whose opening is under the point `xy`, or None (over the floor)."""
-    x, y = float(xy[0]), float(xy[1])
-    for name, loc in cell.locations.items():
-        cx, cy = loc.center[0], loc.center[1]
-        if abs(x - cx) <= loc.size[0] / 2 and abs(y - cy) <= loc.size[1] / 2:
-            return name
-    return None
+    return next((name for name, loc in cell.locations.items() if loc.covers(xy)), None)
 
 
 def let_go_over_a_location(cell: Cell, source: str, motion) -> Routine:

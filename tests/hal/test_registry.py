@@ -1,4 +1,5 @@
 """Backends by name, as python-can registers interfaces."""
+import numpy as np
 import pytest
 
 from hal import registry
@@ -60,3 +61,9 @@ def test_entry_points_are_read(monkeypatch):
 
     monkeypatch.setattr(registry, "entry_points", lambda group: [EP()] if group == "pickfirst.hal" else [])
     assert registry.lookup("scale", "from-plugin") is FakeScale
+
+
+def test_a_location_covers_the_points_over_its_opening_only():
+    bin_b = registry.LocationInfo("bin-b", "storage", (0.0, -0.5, 0.0), (0.6, 0.3), 0.12)
+    assert bin_b.covers((0.29, -0.36)) and bin_b.covers(np.array([-0.3, -0.649, 0.4]))  # an edge counts, z is ignored
+    assert not bin_b.covers((0.31, -0.5)) and not bin_b.covers((0.0, -0.3))  # beyond a wall
