@@ -106,10 +106,17 @@ class PlaceInStorage(TaskBehaviour):
                 and recognition.confidence >= self.task.policy.ambiguous_confidence)
 
     def _source_lists_unidentified(self) -> bool:
-        """The source lists objects it holds as unidentified (a stow's tote): an unsure one
-        can leave it as such. A source listing names (a pick's bins) must lose a name."""
+        """The source lists objects it holds as unidentified (a stow's tote), or lists
+        nothing: an unsure one can leave it as such. A source listing only names (a pick's
+        bins) must lose a name. One that lists nothing had an object the tracker did not
+        know of, so nothing says what it is: fault-mix seed 24242 emptied the tote's
+        listing two objects early (a rider's weight, counted as gone, came back), and the
+        last two, a tissue box and the wine glass, were tracked by guesses of 0.21 and 0.56
+        (the glass as the mesh cup, which was not in the cell)."""
         state = self.task.state
-        return state is not None and state.may_hold(self.source(), state.UNKNOWN)
+        if state is None:
+            return False
+        return not state.contents.get(self.source()) or state.may_hold(self.source(), state.UNKNOWN)
 
     def _nothing_arrived(self, gained_kg: float, mass_kg: float | None) -> bool:
         """The destination gained (next to) nothing of an object of `mass_kg`."""

@@ -98,6 +98,16 @@ def test_a_pick_source_listing_names_loses_the_best_guess_even_when_unsure(placi
     assert task.state.snapshot() == {"tote": ["mug"], "bin-a": ["cup"]}
 
 
+def test_an_unsure_object_from_a_source_listing_nothing_is_tracked_as_unidentified(placing):
+    """The tracker thought the tote empty (a rider's weight counted as gone came back), so
+    no listed name obliges the object to be the best guess: a look-alike of the same weight
+    that is not in the cell (fault-mix seed 24242: the wine glass as the mesh cup)."""
+    task, events, _ = placing(seen("cup", 0.5), arrives_g=202.0, tote=(),
+                              masses=(("cup", 0.2), ("mug", 0.204)))
+    assert task.state.snapshot() == {"tote": [], "bin-a": ["unknown"]}
+    assert dict(events)["place"]["tracked_as"] == "unknown"
+
+
 def test_an_object_the_destination_never_gained_is_tracked_where_the_scales_put_it(placing):
     """Released over bin-a, it slid back into the tote: bin-a gained nothing and the tote is
     back at its weight before the pick."""
