@@ -132,7 +132,7 @@ class PolicySettings:
     # 2026-12-24 (fault mix and stow), 3 of 9 answers in [0.6, 0.65) were wrong (the wine
     # glass as the mesh cup, both 100 g), none of 9 in [0.65, 0.7).
     ambiguous_confidence: float = 0.65
-    presentations: int = 2  # looks at an ambiguous object (turned a quarter each time)
+    presentations: int = 2  # looks at an ambiguous object held by the cup (turned a quarter each time)
     weight_candidates: int = 3  # still ambiguous: decide by weight among this many best candidates
     place_confirm_fraction: float = 0.5  # the destination's scale must gain this share of the item's mass
     recheck_gain_kg: float = 0.02  # the destination gained this much more or less than the named item: name it again

@@ -10,7 +10,7 @@ from trees.checks import note_source_reading
 from hal.types import Pose
 from trees.motion import above, turned_about_z
 from trees.perceive import frame_to_view
-from trees.tools import carry
+from trees.tools import carry, gripping
 
 
 class PresentToCameras(TaskBehaviour):
@@ -38,7 +38,11 @@ class Recognize(TaskBehaviour):
     its reading now. An ambiguous answer (confidence under `policy.ambiguous_confidence`) is handled as the
     paper's system does: show the object again turned a quarter about the tool axis (up
     to `policy.presentations` views in all, distances merged), then decide by weight alone among
-    the best candidates, and else leave it unknown. A weight under half the lightest
+    the best candidates, and else leave it unknown. Only what the cup holds is turned: an
+    object in the jaws hangs from a friction grip, often off its centre of mass, and the
+    turn swings it out (in 18 runs of 2026-12-24, 3 of 24 jaw-held objects shown twice fell
+    on the way to their bin, 2 of them out of the cell, against 3 of 77, 1 out, shown
+    once; stow seed 505: the toilet brush, held 13 cm off centre). A weight under half the lightest
     candidate's is no weight (the object still rests on the source): recognition goes on
     by sight, and the destination's scale weighs it later. SUCCESS with a result even when
     unsure (`name` may be None): the place step decides what an unknown object means.
@@ -70,7 +74,7 @@ class Recognize(TaskBehaviour):
         temperature = self.task.recognizer.temperature
         result = identify(self._among(distances, allowed), measured, masses, visual_temperature=temperature)
         presentations, method = 1, "images and weight"
-        while self._ambiguous(result) and presentations < self.task.policy.presentations:
+        while self._ambiguous(result) and presentations < self.task.policy.presentations and not gripping(cell):
             seen += yield from self._present_again(presentations, distances)
             presentations += 1
             result = identify(self._among(distances, allowed), measured, masses, visual_temperature=temperature)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from hal.interfaces import Arm, Scale, SuctionCup
+from hal.interfaces import Arm, ParallelGripper, Scale, SuctionCup
 from hal.safety import SafetyEnvelope, WorkspaceBox
-from hal.types import GuardedMoveResult, Pose, ScaleReading, SuctionReading
+from hal.types import GripperReading, GuardedMoveResult, Pose, ScaleReading, SuctionReading
 
 
 class ScriptedArm(Arm):
@@ -87,3 +87,31 @@ class FixedScale(Scale):
 
     def _zero(self):
         pass
+
+
+class Jaws(ParallelGripper):
+    """Jaws that close on a 4 cm object every time; `opened` records each opening asked for."""
+
+    def __init__(self, stroke: float = 0.085):
+        super().__init__("jaws")
+        self.full, self.opened = stroke, []
+
+    def _full_opening(self):
+        return self.full
+
+    def _open(self, width):
+        self.opened.append(width)
+        return GripperReading(self.full if width is None else width, False, 0.0)
+
+    def _close_jaws(self, force):
+        return GripperReading(0.04, True, 0.0)
+
+    def _reading(self):
+        return GripperReading(0.04, True, 0.0)
+
+
+class ToolArm(ScriptedArm):
+    """A scripted arm that carries a suction cup and jaws (declare them with `declare_tools`)."""
+
+    def _tools(self):
+        return ("cup", "fingers")

@@ -6,11 +6,13 @@ from py_trees.common import Status
 
 from hal.cell import RecognitionStationInfo
 from hal.interfaces import RGBDCamera
-from hal.types import Intrinsics, RGBDFrame
+from hal.types import Intrinsics, RGBDFrame, ToolSpec
 from perception.recognition import VISUAL_TEMPERATURE, held_view_distances
-from trees.context import PolicySettings
+from trees.context import MotionSettings, PolicySettings
 from trees.recognize import Recognize
-from ticking import run_to_end
+from trees.tools import gripping, use_tool
+from scripted_devices import Jaws, ToolArm
+from ticking import run_routine, run_to_end
 
 UP = np.array([[1.0, 0, 0, 0.6], [0, 1.0, 0, 0.0], [0, 0, 1.0, 0.08], [0, 0, 0, 1]])  # at z 0.08, looking up
 
@@ -99,6 +101,28 @@ def test_an_ambiguous_look_turns_the_object_and_looks_again(station):
     assert cam.captures == 2 and events[-1][1]["presentations"] == 2
     turned = task.cell.arm.at.orientation
     assert not np.allclose(turned, (1.0, 0.0, 0.0, 0.0))  # the tool was turned about its axis
+
+
+def test_an_object_in_the_jaws_is_not_turned_for_another_look(station):
+    """The jaws hold by friction, often off the centre of mass: a turn swings the object
+    out of them (stow seed 505: the toilet brush fell out of the cell). An ambiguous look
+    goes on to the weight, and else to unknown, without turning."""
+    looks = [{"cup": 0.3, "box": 0.3}, {"cup": 0.05, "box": 0.6}]
+    rec, task, events, cam = station(looks, {"cup": 0.2, "box": 0.2}, 800.0)
+    arm = ToolArm()
+    arm.declare_tools([ToolSpec("cup", "suction"), ToolSpec("fingers", "jaws")])
+    jaws = Jaws()
+    for device in (arm, jaws):
+        device.configure()
+        device.activate()
+    task.cell.devices.update(arm=arm, jaws=jaws)
+    run_routine(use_tool(task.cell, "gripper", MotionSettings()))
+    assert gripping(task.cell)
+    arm.log.clear()
+    result = result_of(rec)
+    assert cam.captures == 1 and events[-1][1]["presentations"] == 1
+    assert events[-1][1]["method"] == "unknown" and result.confidence < PolicySettings().ambiguous_confidence
+    assert arm.log == []  # not moved, not turned
 
 
 def test_weight_decides_when_the_images_pull_the_other_way(station):

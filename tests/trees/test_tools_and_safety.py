@@ -10,7 +10,6 @@ from py_trees.common import Status
 
 from hal.cell import Cell
 from hal.errors import SafetyViolation
-from hal.interfaces import ParallelGripper
 from hal.types import GripperReading, Pose, ToolSpec
 from perception.types import GRASP_DOWN, GraspProposal
 from trees.context import MotionSettings
@@ -19,43 +18,9 @@ from trees.recovery import create_recovery_tree
 from trees.base import TaskBehaviour
 from trees.tools import can_grasp, gripping, let_go, let_go_over_a_location, over_location, tool_for, use_tool
 
-from scripted_devices import ScriptedArm
+from scripted_devices import Jaws, ToolArm
+from ticking import run_routine
 from ticking import run_to_end
-
-
-class Jaws(ParallelGripper):
-    def __init__(self, stroke: float = 0.085):
-        super().__init__("jaws")
-        self.full, self.opened = stroke, []
-
-    def _full_opening(self):
-        return self.full
-
-    def _open(self, width):
-        self.opened.append(width)
-        return GripperReading(self.full if width is None else width, False, 0.0)
-
-    def _close_jaws(self, force):
-        return GripperReading(0.04, True, 0.0)
-
-    def _reading(self):
-        return GripperReading(0.04, True, 0.0)
-
-
-class ToolArm(ScriptedArm):
-    def _tools(self):
-        return ("cup", "fingers")
-
-
-def run_routine(routine):
-    """Drive a routine of actions to its end (the scripted devices finish at once)."""
-    reply = None
-    while True:
-        try:
-            action = routine.send(reply)
-        except StopIteration as done:
-            return done.value
-        reply = action.wait()
 
 
 def tool_cell(scripted, change_at=(0.4, 0.0, 0.45)):

@@ -20,3 +20,14 @@ def run_to_end(behaviour, task: TaskContext, max_ticks: int = 2000):
         if isinstance(task.clock, ManualClock):
             task.clock.advance(task.tick_s)
     raise AssertionError(f"{node.name} still RUNNING after {max_ticks} ticks")
+
+
+def run_routine(routine):
+    """Drive a routine of actions to its end (the scripted devices finish at once)."""
+    reply = None
+    while True:
+        try:
+            action = routine.send(reply)
+        except StopIteration as done:
+            return done.value
+        reply = action.wait()
