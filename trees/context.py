@@ -128,9 +128,9 @@ class PolicySettings:
     back_in_source_g: float = 20.0  # after a drop, the source within this of its reading before the pick: fell back in;
     # at a capture, a source further than this from its last accounted reading had something leave or come in unseen
     by_weight_kg: float = 0.008  # a dropped object is named by weight only when one candidate is this close
-    # A recognition less sure than this is ambiguous. 0.65, not 0.6: over 18 runs of
-    # 2026-12-24 (fault mix and stow), 3 of 9 answers in [0.6, 0.65) were wrong (the wine
-    # glass as the mesh cup, both 100 g), none of 9 in [0.65, 0.7).
+    # A recognition less sure than this is ambiguous. 0.65, not 0.6: in 12 runs of
+    # 2026-12-24 night (4 fault mix, the 8-seed stow), 3 of 9 answers in [0.6, 0.65) were
+    # wrong (the wine glass as the mesh cup, both 100 g), none of 10 in [0.65, 0.7).
     ambiguous_confidence: float = 0.65
     presentations: int = 2  # looks at an ambiguous object held by the cup (turned a quarter each time)
     weight_candidates: int = 3  # still ambiguous: decide by weight among this many best candidates

@@ -40,9 +40,10 @@ class Recognize(TaskBehaviour):
     to `policy.presentations` views in all, distances merged), then decide by weight alone among
     the best candidates, and else leave it unknown. Only what the cup holds is turned: an
     object in the jaws hangs from a friction grip, often off its centre of mass, and the
-    turn swings it out (in 18 runs of 2026-12-24, 3 of 24 jaw-held objects shown twice fell
-    on the way to their bin, 2 of them out of the cell, against 3 of 77, 1 out, shown
-    once; stow seed 505: the toilet brush, held 13 cm off centre). A weight under half the lightest
+    turn swings it out (in 16 runs of 2026-12-24 night, fault mix and the 8-seed stow, 4 of
+    28 jaw-held objects shown twice fell after they were recognized, 3 of them out of the
+    cell, against 3 of 88, 1 out, shown once; stow seed 505: the toilet brush, held 13 cm
+    off centre). A weight under half the lightest
     candidate's is no weight (the object still rests on the source): recognition goes on
     by sight, and the destination's scale weighs it later. SUCCESS with a result even when
     unsure (`name` may be None): the place step decides what an unknown object means.
