@@ -197,20 +197,56 @@ class SimWorld:
 
     def _drop_again_what_is_outside(self, specs: list[ObjectSpec], bin_spec: BinSpec) -> None:
         """Drop each of `specs` that is not in the bin again nearer its middle, up to
-        `DROP_RETRIES` times."""
+        `DROP_RETRIES` times; one still outside then is laid into the lowest part of the
+        bin (`_lay_low`): dropped onto the top of a tall pile three times, the mesh cup of
+        fault-mix seed 25454 stayed on the tote's wall, and that run began with 19 objects."""
         cx, cy, cz = bin_spec.center
         sx, sy = bin_spec.size
         for _ in range(DROP_RETRIES):
-            inside = set(self.contents(bin_spec.name))
-            outside = [n for n, o in self.objects.items() if o.spec in specs and n not in inside]
+            outside = self._outside(specs, bin_spec)
             if not outside:
-                break
+                return
             for name in outside:
                 body = self.body_of(name)
                 orn = self._turned_to_fit(body, p.getQuaternionFromEuler([0.0, 0.0, 0.0]))
                 x = cx + self.rng.uniform(-sx / 6, sx / 6)
                 y = cy + self.rng.uniform(-sy / 6, sy / 6)
                 self.set_pose(name, (x, y, self._pile_top(bin_spec) + 0.1), orn, settle_steps=150)
+        for name in self._outside(specs, bin_spec):
+            self._lay_low(name, bin_spec)
+
+    def _outside(self, specs: list[ObjectSpec], bin_spec: BinSpec) -> list[str]:
+        inside = set(self.contents(bin_spec.name))
+        return [n for n, o in self.objects.items() if o.spec in specs and n not in inside]
+
+    def _lay_low(self, name: str, bin_spec: BinSpec, grid: tuple[int, int] = (24, 16)) -> None:
+        """Lay `name` lying flat, narrowest across the bin, 1 cm above the lowest part of the
+        bin's surface that its footprint fits in (rays straight down on a grid), and let it
+        settle there."""
+        body = self.body_of(name)
+        orn = self._turned_to_fit(body, p.getQuaternionFromEuler([0.0, 0.0, 0.0]))
+        p.resetBasePositionAndOrientation(body, (0.0, 0.0, 5.0), orn, physicsClientId=self.client)
+        lo, hi = body_aabb(self.client, body)
+        pos = np.asarray(p.getBasePositionAndOrientation(body, physicsClientId=self.client)[0])
+        half = (hi[:2] - lo[:2]) / 2.0
+        cx, cy, cz = bin_spec.center
+        sx, sy = bin_spec.size
+        span_x, span_y = max(sx / 2 - half[0] - 0.01, 0.0), max(sy / 2 - half[1] - 0.01, 0.0)
+        xs = np.linspace(cx - span_x, cx + span_x, grid[0])
+        ys = np.linspace(cy - span_y, cy + span_y, grid[1])
+        top = cz + bin_spec.wall_height + 1.0
+        best, best_z = (cx, cy), np.inf
+        offsets = [(dx, dy) for dx in (-half[0], 0.0, half[0]) for dy in (-half[1], 0.0, half[1])]
+        for x in xs:
+            for y in ys:
+                starts = [(x + dx, y + dy, top) for dx, dy in offsets]
+                ends = [(x + dx, y + dy, cz - 0.05) for dx, dy in offsets]
+                hits = p.rayTestBatch(starts, ends, physicsClientId=self.client)
+                z = max(top - (top - cz + 0.05) * h[2] for h in hits)  # the highest point under the footprint
+                if z < best_z - 1e-6:
+                    best, best_z = (float(x), float(y)), z
+        centre = (best[0], best[1], best_z + (pos[2] - lo[2]) + 0.01)
+        self.set_pose(name, centre, orn, settle_steps=150)
 
     def _turned_to_fit(self, body: int, orientation) -> tuple[float, ...]:
         """`orientation` turned about the vertical so the body's footprint is narrowest in y

@@ -156,12 +156,14 @@ def test_ten_items_settle_inside_the_tote_in_seconds():
 
 
 @needs_items
-def test_twenty_items_all_start_inside_the_tote_also_one_that_slid_off_the_pile_as_it_settled():
+@pytest.mark.parametrize("seed", [9101, 25454])
+def test_twenty_items_all_start_inside_the_tote_also_one_that_slid_off_the_pile_as_it_settled(seed):
     # seed 9101: the tissue box and the index cards, perched on the pile, slid over the wall
-    # while the scene settled, after every product had been checked in
+    # while the scene settled, after every product had been checked in; seed 25454: the
+    # mesh cup, dropped again onto the top of the pile three times, stayed on the wall
     items = read_items()
-    specs = arc_object_set(items, 9101, 20)
-    world = SimWorld(default_layout(), specs, seed=9101)
+    specs = arc_object_set(items, seed, 20)
+    world = SimWorld(default_layout(), specs, seed=seed)
     try:
         assert sorted(world.contents("tote")) == sorted(s.name for s in specs)
     finally:

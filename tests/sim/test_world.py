@@ -125,3 +125,23 @@ def test_what_a_bin_holds_is_what_rests_on_it_not_what_hangs_above_it():
         assert w.bin_mass("bin-a")[0] == pytest.approx(block.mass + other.mass)
     finally:
         w.close()
+
+
+def test_an_object_the_drops_leave_outside_is_laid_into_the_lowest_part_of_the_bin(monkeypatch):
+    """The last resort of the scene builder (no drop again left): laid flat 1 cm over the
+    lowest surface its footprint fits, not onto the pile it kept bouncing off."""
+    monkeypatch.setattr("sim.world.DROP_RETRIES", 0)
+    specs = default_object_set(1, 3)
+    w = SimWorld(default_layout(), [], seed=1, settle_steps=0)
+    try:
+        for spec, xy in zip(specs[:2], ((0.2, 0.1), (0.2, 0.1))):  # a small pile in one corner
+            w.add_object(spec, (xy[0], xy[1], 0.2), settle_steps=240)
+        w.add_object(specs[2], (0.7, 0.0, 0.05), settle_steps=240)  # on the floor beside the tote
+        assert specs[2].name not in w.contents("tote")
+        w._drop_again_what_is_outside([specs[2]], default_layout().bin("tote"))
+        assert specs[2].name in w.contents("tote")
+        x, y, z = w.position(specs[2].name)
+        assert np.hypot(x - 0.2, y - 0.1) > 0.1  # not onto the pile
+        assert z < 0.1  # lying on the floor of the tote
+    finally:
+        w.close()
