@@ -42,6 +42,10 @@ BIN_FLOOR_THICKNESS = 0.04
 OBJECT_CONTACT_STIFFNESS = 1e5
 #: Times a product that bounced out of its bin while the scene was built is dropped again.
 DROP_RETRIES = 3
+#: A built scene of products is stepped until nothing moves faster than this (m/s), for at
+#: most REST_MOST_S simulated seconds (`SimWorld._settle_to_rest`).
+REST_SPEED = 0.005
+REST_MOST_S = 10.0
 #: (roll, pitch) that put each of a box's six faces down.
 _LYING_FACES = ((0.0, 0.0), (np.pi, 0.0), (np.pi / 2, 0.0), (-np.pi / 2, 0.0), (0.0, np.pi / 2), (0.0, -np.pi / 2))
 
@@ -124,6 +128,8 @@ class SimWorld:
         for specs, bin_spec in groups:  # a product left perched on the pile may slide out while it settles
             if _products(specs):
                 self._drop_again_what_is_outside(specs, bin_spec)
+        if settle_steps and any(_products(specs) for specs, _ in groups):
+            self._settle_to_rest(groups)
         #: What the product catalog lists (the sim backend sets the whole item set here).
         self.catalog: list[ObjectSpec] = list(objects)
 
@@ -214,6 +220,27 @@ class SimWorld:
                 self.set_pose(name, (x, y, self._pile_top(bin_spec) + 0.1), orn, settle_steps=150)
         for name in self._outside(specs, bin_spec):
             self._lay_low(name, bin_spec)
+
+    def _settle_to_rest(self, groups, speed: float = REST_SPEED, chunk: int = 120, most_s: float = REST_MOST_S) -> None:
+        """Step until no object moves faster than `speed` (m/s), for at most `most_s`
+        simulated seconds, dropping again a product that left its bin meanwhile: a scene
+        starts at rest, with everything where the task says. Stow seed 101: the bath sponge,
+        perched on the pile when the scene was handed over, slid into bin-b in the run's
+        first seconds, before the tree had weighed anything, so no scale could tell."""
+        for _ in range(max(1, int(most_s / (chunk * TIME_STEP)))):
+            self.step(chunk)
+            dropped = False
+            for specs, bin_spec in groups:
+                if _products(specs) and self._outside(specs, bin_spec):
+                    self._drop_again_what_is_outside(specs, bin_spec)
+                    dropped = True
+            if not dropped and self._fastest() < speed:
+                return
+
+    def _fastest(self) -> float:
+        """The largest linear speed of any object's base (m/s)."""
+        return max((float(np.linalg.norm(p.getBaseVelocity(o.body, physicsClientId=self.client)[0]))
+                    for o in self.objects.values()), default=0.0)
 
     def _outside(self, specs: list[ObjectSpec], bin_spec: BinSpec) -> list[str]:
         inside = set(self.contents(bin_spec.name))

@@ -156,15 +156,18 @@ def test_ten_items_settle_inside_the_tote_in_seconds():
 
 
 @needs_items
-@pytest.mark.parametrize("seed", [9101, 25454])
-def test_twenty_items_all_start_inside_the_tote_also_one_that_slid_off_the_pile_as_it_settled(seed):
+@pytest.mark.parametrize("seed", [9101, 25454, 101])
+def test_twenty_items_all_start_inside_the_tote_at_rest_also_one_that_slid_off_the_pile(seed):
     # seed 9101: the tissue box and the index cards, perched on the pile, slid over the wall
     # while the scene settled, after every product had been checked in; seed 25454: the
-    # mesh cup, dropped again onto the top of the pile three times, stayed on the wall
+    # mesh cup, dropped again onto the top of the pile three times, stayed on the wall;
+    # seed 101: the bath sponge slid into bin-b in the first seconds after the scene was built
     items = read_items()
     specs = arc_object_set(items, seed, 20)
     world = SimWorld(default_layout(), specs, seed=seed)
     try:
+        assert sorted(world.contents("tote")) == sorted(s.name for s in specs)
+        world.step(960)  # four seconds untouched: nothing was still on its way out
         assert sorted(world.contents("tote")) == sorted(s.name for s in specs)
     finally:
         world.close()
