@@ -125,9 +125,7 @@ class SimWorld:
         if start != len(objects):
             raise ValueError(f"fill places {start} objects but {len(objects)} were given")
         self.step(settle_steps)
-        for specs, bin_spec in groups:  # a product left perched on the pile may slide out while it settles
-            if _products(specs):
-                self._drop_again_what_is_outside(specs, bin_spec)
+        self._drop_again_what_left(groups)  # a product left perched on the pile may slide out while it settles
         if settle_steps and any(_products(specs) for specs, _ in groups):
             self._settle_to_rest(groups)
         #: What the product catalog lists (the sim backend sets the whole item set here).
@@ -201,25 +199,39 @@ class SimWorld:
             self.step(90)
         self._drop_again_what_is_outside(specs, bin_spec)
 
-    def _drop_again_what_is_outside(self, specs: list[ObjectSpec], bin_spec: BinSpec) -> None:
+    def _drop_again_what_left(self, groups) -> bool:
+        """`_drop_again_what_is_outside` for each group of products and its bin; True when
+        any had left."""
+        dropped = False
+        for specs, bin_spec in groups:
+            if _products(specs):
+                dropped |= self._drop_again_what_is_outside(specs, bin_spec)
+        return dropped
+
+    def _drop_again_what_is_outside(self, specs: list[ObjectSpec], bin_spec: BinSpec) -> bool:
         """Drop each of `specs` that is not in the bin again nearer its middle, up to
         `DROP_RETRIES` times; one still outside then is laid into the lowest part of the
         bin (`_lay_low`): dropped onto the top of a tall pile three times, the mesh cup of
-        fault-mix seed 25454 stayed on the tote's wall, and that run began with 19 objects."""
+        fault-mix seed 25454 stayed on the tote's wall, and that run began with 19 objects.
+        True when any was outside."""
         cx, cy, cz = bin_spec.center
         sx, sy = bin_spec.size
+        moved = False
         for _ in range(DROP_RETRIES):
             outside = self._outside(specs, bin_spec)
             if not outside:
-                return
+                return moved
             for name in outside:
                 body = self.body_of(name)
                 orn = self._turned_to_fit(body, p.getQuaternionFromEuler([0.0, 0.0, 0.0]))
                 x = cx + self.rng.uniform(-sx / 6, sx / 6)
                 y = cy + self.rng.uniform(-sy / 6, sy / 6)
                 self.set_pose(name, (x, y, self._pile_top(bin_spec) + 0.1), orn, settle_steps=150)
-        for name in self._outside(specs, bin_spec):
+            moved = True
+        left = self._outside(specs, bin_spec)
+        for name in left:
             self._lay_low(name, bin_spec)
+        return moved or bool(left)
 
     def _settle_to_rest(self, groups, speed: float = REST_SPEED, chunk: int = 120, most_s: float = REST_MOST_S) -> None:
         """Step until no object moves faster than `speed` (m/s), for at most `most_s`
@@ -229,12 +241,7 @@ class SimWorld:
         first seconds, before the tree had weighed anything, so no scale could tell."""
         for _ in range(max(1, int(most_s / (chunk * TIME_STEP)))):
             self.step(chunk)
-            dropped = False
-            for specs, bin_spec in groups:
-                if _products(specs) and self._outside(specs, bin_spec):
-                    self._drop_again_what_is_outside(specs, bin_spec)
-                    dropped = True
-            if not dropped and self._fastest() < speed:
+            if not self._drop_again_what_left(groups) and self._fastest() < speed:
                 return
 
     def _fastest(self) -> float:
@@ -262,16 +269,17 @@ class SimWorld:
         xs = np.linspace(cx - span_x, cx + span_x, grid[0])
         ys = np.linspace(cy - span_y, cy + span_y, grid[1])
         top = cz + bin_spec.wall_height + 1.0
-        best, best_z = (cx, cy), np.inf
         offsets = [(dx, dy) for dx in (-half[0], 0.0, half[0]) for dy in (-half[1], 0.0, half[1])]
-        for x in xs:
-            for y in ys:
-                starts = [(x + dx, y + dy, top) for dx, dy in offsets]
-                ends = [(x + dx, y + dy, cz - 0.05) for dx, dy in offsets]
-                hits = p.rayTestBatch(starts, ends, physicsClientId=self.client)
-                z = max(top - (top - cz + 0.05) * h[2] for h in hits)  # the highest point under the footprint
-                if z < best_z - 1e-6:
-                    best, best_z = (float(x), float(y)), z
+        cells = [(x, y) for x in xs for y in ys]
+        starts = [(x + dx, y + dy, top) for x, y in cells for dx, dy in offsets]
+        ends = [(x + dx, y + dy, cz - 0.05) for x, y in cells for dx, dy in offsets]
+        hits = p.rayTestBatch(starts, ends, physicsClientId=self.client)  # one batch for the whole grid
+        fractions = np.array([h[2] for h in hits]).reshape(len(cells), len(offsets))
+        heights = top - (top - cz + 0.05) * fractions.min(axis=1)  # the highest point under each footprint
+        best, best_z = (cx, cy), np.inf
+        for (x, y), z in zip(cells, heights):
+            if z < best_z - 1e-6:
+                best, best_z = (float(x), float(y)), float(z)
         centre = (best[0], best[1], best_z + (pos[2] - lo[2]) + 0.01)
         self.set_pose(name, centre, orn, settle_steps=150)
 
