@@ -35,6 +35,31 @@ class Discrepancy:
         return self.measured_kg - self.expected_kg
 
 
+@dataclass(frozen=True)
+class Unplaced:
+    """Objects that left `source` unseen for no location any scale could name at the time
+    (`entries`, weighing `kg` together): perhaps out of the cell, perhaps onto a bin whose
+    scale had not settled or that gained it later (it lay across a wall). A later
+    unexplained gain that weighs as much finds them (`claim_unplaced`)."""
+
+    entries: tuple[str, ...]
+    kg: float
+    source: str
+    time: float
+
+
+@dataclass(frozen=True)
+class Arrival:
+    """`location`'s scale gained `kg` that no placement, drop or loss elsewhere explained
+    when it was weighed (an object knocked in from a neighbouring container during a
+    transfer, before that container was weighed again). A later loss that weighs as much
+    finds it (`claim_arrival`)."""
+
+    location: str
+    kg: float
+    time: float
+
+
 @dataclass
 class StateTracker:
     UNKNOWN: ClassVar[str] = UNKNOWN  # the entry for one unidentified object (for the tree, which sees no executive)
@@ -46,6 +71,8 @@ class StateTracker:
     discrepancies: list[Discrepancy] = field(default_factory=list)
     touched: set[str] = field(default_factory=set)  # locations whose contents may have shifted
     weighed: dict[str, float] = field(default_factory=dict)  # each location's last scale reading the tree noted, kg
+    unplaced: list[Unplaced] = field(default_factory=list)  # what left for no known location, newest last
+    arrivals: list[Arrival] = field(default_factory=list)  # gains from no known location, newest last
 
     @classmethod
     def for_locations(cls, locations, initial: dict[str, list[str]] | None = None,
@@ -149,13 +176,48 @@ class StateTracker:
         self.weighed.pop(location, None)
 
     def baseline_kg(self, location: str) -> float | None:
-        """What `location`'s scale should read now: from the catalog masses of what it holds,
-        or, where it holds an unidentified object (no catalog mass), the last reading noted."""
-        expected = self.expected_kg(location)
-        return expected if expected is not None else self.weighed.get(location)
+        """What `location`'s scale should read now: the last reading noted after the tree's
+        last change there, else the catalog masses of what it holds. The reading first: an
+        object that came in unseen before it (fault-mix seed 29393, adjacent bins: the
+        index cards, fallen into bin-a) would make every later arrival there look 100 g
+        too heavy against the catalog sum, and nothing more would be found landing there."""
+        if location in self.weighed:
+            return self.weighed[location]
+        return self.expected_kg(location)
+
+    def note_unplaced(self, entries, kg: float, source: str, time: float = 0.0) -> None:
+        """`entries` (already removed from `source`) left for no location a scale named,
+        weighing `kg` together."""
+        if entries:
+            self.unplaced.append(Unplaced(tuple(entries), float(kg), source, time))
+
+    def claim_unplaced(self, kg: float, tolerance_kg: float) -> Unplaced | None:
+        """The unplaced group that an unexplained gain of `kg` most likely is: the one whose
+        weight is nearest it, within `tolerance_kg` (the newest of equals); it is no longer
+        unplaced. None when none is that close."""
+        return _pop_nearest(self.unplaced, kg, tolerance_kg)
+
+    def note_arrival(self, location: str, kg: float, time: float = 0.0) -> None:
+        """`location`'s scale gained `kg` that nothing the tracker knows explains."""
+        self._location(location)
+        self.arrivals.append(Arrival(location, float(kg), time))
+
+    def claim_arrival(self, kg: float, tolerance_kg: float, besides: str | None = None) -> Arrival | None:
+        """The unexplained arrival (at a location other than `besides`) that a loss of `kg`
+        most likely went to, as `claim_unplaced` chooses; it is explained now."""
+        return _pop_nearest(self.arrivals, kg, tolerance_kg, lambda a: a.location != besides)
 
     def snapshot(self) -> dict[str, list[str]]:
         return {loc: sorted(items) for loc, items in self.contents.items()}
+
+
+def _pop_nearest(records: list, kg: float, tolerance_kg: float, allowed=lambda record: True):
+    """Remove and return the record of `records` (each with a `kg`) nearest `kg`, within
+    `tolerance_kg`, the newest of equals; None when none is that close."""
+    near = [(abs(r.kg - kg), -i) for i, r in enumerate(records) if allowed(r) and abs(r.kg - kg) <= tolerance_kg]
+    if not near:
+        return None
+    return records.pop(-min(near)[1])
 
 
 def matches_truth(tracked: dict[str, list[str]], actual: dict[str, list[str]]) -> bool:

@@ -39,3 +39,31 @@ def test_scale_deltas_confirm_or_flag_a_change():
     assert {d.location for d in found} == {"tote", "bin-b"}
     assert found[0].error_kg == pytest.approx(-0.2) or found[0].error_kg == pytest.approx(0.2)
     assert st.discrepancies == found
+
+
+def test_the_baseline_is_the_last_reading_noted_before_the_catalog_sum():
+    """A bin whose scale read 300 g after the tree's last change there expects 300 g, even
+    where its catalog sum says 200 g: an object fell in unseen before that reading, and a
+    later arrival is judged against what the scale read, not against the list."""
+    s = StateTracker.for_locations(["bin"], {"bin": ["cup"]}, {"cup": 0.2})
+    assert s.baseline_kg("bin") == pytest.approx(0.2)
+    s.note_reading("bin", 0.3)
+    assert s.baseline_kg("bin") == pytest.approx(0.3)
+    s.forget_reading("bin")
+    assert s.baseline_kg("bin") == pytest.approx(0.2)
+
+
+def test_unplaced_objects_and_unexplained_arrivals_are_claimed_by_weight_once():
+    s = StateTracker.for_locations(["tote", "bin-a", "bin-b"])
+    s.note_unplaced(["unknown"], 0.104, "tote", 1.0)
+    s.note_unplaced(["cup"], 0.2, "tote", 2.0)
+    s.note_unplaced([], 0.5, "tote", 3.0)  # nothing left: nothing to find
+    assert s.claim_unplaced(0.3, 0.016) is None  # nothing weighs that
+    assert s.claim_unplaced(0.195, 0.016).entries == ("cup",)  # the nearest
+    assert s.claim_unplaced(0.195, 0.016) is None  # claimed once
+    assert [u.entries for u in s.unplaced] == [("unknown",)]
+    s.note_arrival("bin-a", 0.1, 4.0)
+    assert s.claim_arrival(0.1, 0.016, besides="bin-a") is None  # a loss of bin-a itself is not what came into it
+    assert s.claim_arrival(0.108, 0.016).location == "bin-a" and s.arrivals == []
+    with pytest.raises(KeyError):
+        s.note_arrival("floor", 0.1)
