@@ -127,22 +127,126 @@ def _account_unseen_change(behaviour: TaskBehaviour, change_kg: float, location:
     task = behaviour.task
     state, now = task.state, task.clock.now()
     state.touch(location, now)
-    other = landed
-    if other is None:  # the location that gained what was lost, or lost what came
-        other = yield from landed_in(behaviour, -change_kg, besides=location)
     if change_kg < 0:
-        entries = [e for e in what_left(behaviour, location, -change_kg) if state.may_hold(location, e)]
-        for entry in entries:
-            _leave(state, entry, location, other, now)
+        parts = yield from share_out_loss(behaviour, location, -change_kg, landed)
     else:
-        entries = [_listed_by_weight(behaviour, other, change_kg) if other is not None else state.UNKNOWN]
-        if other is not None and state.may_hold(other, entries[0]):
-            state.move(entries[0], other, location, now)
-        else:
-            state.add(location, entries[0], now)
+        parts = [(yield from _account_gain(behaviour, location, change_kg, landed, now))]
+    task.emit("unseen_change", location=location, change_g=round(change_kg * 1000.0, 1), **_said(parts))
+
+
+def _account_gain(behaviour: TaskBehaviour, location: str, gained_kg: float, other: str | None, now: float):
+    """`location` gained `gained_kg` unseen: the entries that weigh it move from `other`, or
+    from the location whose scale lost it; else what left some location for none the
+    scales could name and weighs as much (`StateTracker.claim_unplaced`) is here; else one
+    unidentified object came in. Returns (entries, the location they came from) (a routine)."""
+    task, state = behaviour.task, behaviour.task.state
+    if other is None:  # the location whose scale lost as much
+        other = yield from landed_in(behaviour, -gained_kg, besides=location)
+    if other is not None:
+        entries = [e for e in what_left(behaviour, other, gained_kg) if state.may_hold(other, e)]
+        for entry in entries:
+            state.move(entry, other, location, now)
+        if entries:
+            return entries, other
+    claimed = state.claim_unplaced(gained_kg, 2.0 * task.policy.by_weight_kg)
+    entries = list(claimed.entries) if claimed is not None else [state.UNKNOWN]
+    for entry in entries:
+        state.add(location, entry, now)
+    came_from = other if claimed is None else claimed.source
+    return entries, (came_from if came_from != location else None)
+
+
+def share_out_loss(behaviour: TaskBehaviour, location: str, lost_kg: float, landed: str | None = None):
+    """`lost_kg` left `location` and no placement took it: tell the tracker where it went.
+    Into `landed` when the caller knows; else into the location whose scale gained all of
+    it (`landed_in`), or that gained as much unexplained since (`StateTracker.claim_arrival`:
+    knocked in during a transfer, weighed there before the source was); else each location
+    whose scale gained a part takes the entries that weigh that part (a double pick let go
+    over the tote's wall: the index cards fell into the adjacent bin, the spray bottle to
+    the floor) and the rest leaves for no location, kept as unplaced for a later gain to
+    find (`StateTracker.note_unplaced`). The entries are those of `location` that weigh
+    each share (`what_left`). Returns [(entries, location or None)], one per share (a
+    routine)."""
+    task, state = behaviour.task, behaviour.task.state
+    now, tolerance = task.clock.now(), task.policy.by_weight_kg
+    changes = {}
+    if landed is None:  # the scales read once: until one gained all of it, else every one
+        changes = yield from changes_elsewhere(behaviour, besides=location, stop_at=lost_kg)
+        landed = _changed_by(changes, lost_kg, tolerance)
+        if landed is not None:
+            _note_change(state, landed, changes[landed])
+    if landed is None:
+        arrival = state.claim_arrival(lost_kg, 2.0 * tolerance, besides=location)
+        landed = arrival.location if arrival is not None else None
+    if landed is not None:
+        return [(_take(behaviour, location, lost_kg, landed, now), landed)]
+    parts, rest = [], lost_kg
+    for loc, gain in sorted(changes.items(), key=lambda item: -item[1]):
+        if gain * 1000.0 <= task.policy.back_in_source_g or gain > rest + tolerance:
+            continue
+        _note_change(state, loc, gain)  # before the entries move in: they may have no catalog mass
+        parts.append((_take(behaviour, location, gain, loc, now), loc))
+        rest -= gain
+    if not parts or rest * 1000.0 > task.policy.back_in_source_g:
+        gone = _take(behaviour, location, rest, None, now)
+        state.note_unplaced(gone or [state.UNKNOWN], rest, location, now)  # an object left, listed or not
+        parts.append((gone, None))
+    return parts
+
+
+def _take(behaviour: TaskBehaviour, location: str, kg: float, where: str | None, now: float) -> list[str]:
+    """The entries of `location` that weigh `kg` leave it, for `where` (None: no location).
+    Where `location` lists none that do, its list was short (fault-mix seed 29393, adjacent
+    bins: the spray bottle, fallen beside the tote, was picked from there and took one of
+    the tote's entries with it), and the scales still say an object went to `where`: it is
+    listed there as unidentified."""
+    state = behaviour.task.state
+    entries = [e for e in what_left(behaviour, location, kg) if state.may_hold(location, e)]
+    for entry in entries:
+        _leave(state, entry, location, where, now)
+    if not entries and where is not None:
+        state.add(where, state.UNKNOWN, now)
+        entries = [state.UNKNOWN]
+    return entries
+
+
+def _said(parts) -> dict:
+    """An event's fields for where entries went: `item`/`items` and, where one location took
+    them all, `other`; several shares give `found_in`, one location (or None) per entry."""
+    entries = [e for part, _ in parts for e in part]
     said = {"item": entries[0]} if len(entries) == 1 else {"items": entries}
-    task.emit("unseen_change", location=location, change_g=round(change_kg * 1000.0, 1), **said,
-              **({"other": other} if other is not None else {}))
+    places = {where for _, where in parts}
+    if len(places) == 1:
+        where = places.pop()
+        return {**said, **({"other": where} if where is not None else {})}
+    return {**said, "found_in": _found_in(parts)}
+
+
+def _found_in(parts) -> list[str | None]:
+    """Where each entry of `parts` ([(entries, location or None)]) went, one per entry."""
+    return [where for part, where in parts for _ in part]
+
+
+def account_arrival(behaviour: TaskBehaviour, location: str, kg: float) -> None:
+    """`location` gained `kg` that nothing the tree did explains (a destination weighed before
+    a placement): what left a location earlier for none the scales could name and weighs as
+    much (`StateTracker.claim_unplaced`: it lay across the wall, or fell after the source was
+    weighed) is listed here, with an `unseen_change` event; else the gain is kept for a later
+    loss to find (`StateTracker.note_arrival`: knocked in during a transfer, before the tote
+    is weighed again). Nothing under `policy.back_in_source_g`."""
+    task = behaviour.task
+    state = task.state
+    if state is None or kg * 1000.0 <= task.policy.back_in_source_g:
+        return
+    now = task.clock.now()
+    claimed = state.claim_unplaced(kg, 2.0 * task.policy.by_weight_kg)
+    if claimed is None:
+        state.note_arrival(location, kg, now)
+        return
+    for entry in claimed.entries:
+        state.add(location, entry, now)
+    task.emit("unseen_change", location=location, change_g=round(kg * 1000.0, 1),
+              **_said([(list(claimed.entries), claimed.source)]))
 
 
 def account_listed_but_gone(behaviour: TaskBehaviour, grams: float):
@@ -168,6 +272,8 @@ def account_listed_but_gone(behaviour: TaskBehaviour, grams: float):
             mass = task.masses.get(entry)
             other = (yield from landed_in(behaviour, mass)) if mass is not None else None
             _leave(state, entry, source, other, now)
+            if other is None and mass is not None:
+                state.note_unplaced([entry], mass, source, now)
             found.append(other)
     task.emit("not_there", location=source, items=gone, found_in=found)
 
@@ -197,15 +303,6 @@ def _leave(state, entry: str, location: str, other: str | None, time: float) -> 
         state.move(entry, location, other, time)
     else:
         state.remove(location, entry, time)
-
-
-def _listed_by_weight(behaviour: TaskBehaviour, location: str, kg: float) -> str:
-    """The one item `location` lists by name whose catalog weight is within
-    `policy.by_weight_kg` of `kg` (a pick task's bins list their items), else an
-    unidentified entry."""
-    task = behaviour.task
-    listed = set(task.state.contents.get(location, []))
-    return _by_weight(behaviour, kg, {n: m for n, m in task.masses.items() if n in listed}) or task.state.UNKNOWN
 
 
 def still_in_source(behaviour: TaskBehaviour, grams: float | None) -> list[str]:
@@ -255,24 +352,38 @@ def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, 
     now, back = yield from weigh_source_against_before(behaviour)
     if back is None:  # unweighed: the tracker keeps it in the source, the next capture checks that
         assume_source_as_before(behaviour)
+    came_in_kg = 0.0
     if back is False:
         lost_kg = (behaviour.read("source_grams_before") - now) / 1000.0
-        if name is None and name_by_weight:
+        if lost_kg < 0:  # heavier than before the pick: what was held is back, and more came in
+            back, came_in_kg = True, -lost_kg
+        elif name is None and name_by_weight:
             name, by_weight = _by_weight(behaviour, lost_kg), True
     state = task.state
-    landed = None
+    landed, shares = None, []
     if state is not None:
-        state.touch(source, task.clock.now())
-        # what left the source in the tracker: the item, or an unidentified object it listed
-        entry = name if name is not None else state.UNKNOWN
-        if back is False and state.may_hold(source, entry):
-            mass = state.masses.get(name) if name is not None else lost_kg
+        at = task.clock.now()
+        state.touch(source, at)
+        if came_in_kg:  # fault-mix seed 31717: the socks pulled out of bin-b by a put-back
+            yield from _account_unseen_change(behaviour, came_in_kg, source, None)
+        if back is False and name is not None and state.may_hold(source, name):
+            mass = state.masses.get(name)
             landed = (yield from landed_in(behaviour, mass)) if mass is not None else None
-            _leave(state, entry, source, landed, task.clock.now())  # into the bin whose scale gained it, or out
+            _leave(state, name, source, landed, at)  # into the bin whose scale gained it, or out
+            if landed is None:
+                state.note_unplaced([name], lost_kg if mass is None else mass, source, at)
+        elif back is False and name is None:  # the entries that weigh what the source lost, wherever it went
+            shares = yield from share_out_loss(behaviour, source, lost_kg)
+            landed = shares[0][1] if len(shares) == 1 else None
     extra = {"where": where} if where else {}
     if landed is not None:
         extra["landed_in"] = landed
+    if len(shares) > 1:
+        extra["found_in"] = _found_in(shares)
     task.emit("dropped", back_in_source=back, name=name, **extra)
+    if len(shares) > 1:
+        found = ", ".join(f"{len(part)} into {place} (by its scale)" for part, place in shares if place)
+        return f"objects dropped {where or 'in transfer'}: {found}, the rest out of every bin"
     if landed is not None:
         return f"{name} dropped {where or 'in transfer'}, into {landed} (by its scale)"
     if where:
@@ -284,19 +395,46 @@ def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, 
 
 def landed_in(behaviour: TaskBehaviour, mass: float, besides: str | None = None):
     """The location other than the source (and `besides`) whose scale reads `mass` kg more
-    than the tracker expects there (`StateTracker.baseline_kg`: a bin holding an
-    unidentified object is judged against its last reading) (a routine)."""
+    than the tracker expects there (`StateTracker.baseline_kg`: its last noted reading);
+    that reading is noted. None when none does (a routine)."""
     task = behaviour.task
+    changes = yield from changes_elsewhere(behaviour, besides, stop_at=mass)
+    loc = _changed_by(changes, mass, task.policy.by_weight_kg)
+    if loc is not None:
+        _note_change(task.state, loc, changes[loc])
+    return loc
+
+
+def _changed_by(changes: dict[str, float], kg: float, tolerance_kg: float) -> str | None:
+    """The first location of `changes` whose change is `kg` within `tolerance_kg`."""
+    return next((loc for loc, change in changes.items() if abs(change - kg) <= tolerance_kg), None)
+
+
+def _note_change(state, location: str, change_kg: float) -> None:
+    """`location`'s scale change since its baseline is accounted for: the reading it gave
+    (baseline + change) is what the next change there is measured from."""
+    state.note_reading(location, state.baseline_kg(location) + change_kg)
+
+
+def changes_elsewhere(behaviour: TaskBehaviour, besides: str | None = None, stop_at: float | None = None):
+    """What each location with a scale, other than the source and `besides`, reads more
+    (negative: less) than the tracker expects there (`StateTracker.baseline_kg`), kg; read
+    in the cell's order, stopping after one that changed by `stop_at` (within
+    `policy.by_weight_kg`). A routine."""
+    task = behaviour.task
+    changes = {}
     for loc in task.cell.locations:
         scale = task.cell.scale_of(loc)
         expected = task.state.baseline_kg(loc) if loc not in (behaviour.source(), besides) else None
         if scale is None or expected is None:
             continue
         grams = yield from behaviour.weigh(scale)
-        if grams is not None and abs(grams / 1000.0 - expected - mass) <= task.policy.by_weight_kg:
-            task.state.note_reading(loc, grams / 1000.0)
-            return loc
-    return None
+        if grams is None:
+            continue
+        changes[loc] = grams / 1000.0 - expected
+        if stop_at is not None and abs(changes[loc] - stop_at) <= task.policy.by_weight_kg:
+            break
+    return changes
 
 
 def _by_weight(behaviour: TaskBehaviour, lost_kg: float, masses: dict[str, float] | None = None) -> str | None:

@@ -5,8 +5,8 @@ from py_trees.common import Status
 
 from perception.recognition import identify
 from trees.base import TaskBehaviour
-from trees.checks import (account_unseen_change, landed_in, note_reading, reconcile_location, report_drop,
-                          weigh_source_against_before)
+from trees.checks import (account_arrival, account_unseen_change, landed_in, note_reading, reconcile_location,
+                          report_drop, weigh_source_against_before)
 from trees.tools import carry_over, holding, lower_and_release
 
 
@@ -49,6 +49,7 @@ class PlaceInStorage(TaskBehaviour):
         if not holding(cell):  # lost on the way here: nothing to place, and the tracker must know
             self.feedback_message = yield from report_drop(self, name, where="on the way to the destination",
                                                            name_by_weight=False)
+            account_arrival(self, bin_name, came_unseen)
             return Status.FAILURE
         unidentified_source = self._source_lists_unidentified()
         tracked = name if self._sure(recognition) or not unidentified_source else None
@@ -69,22 +70,24 @@ class PlaceInStorage(TaskBehaviour):
         if change and change[0] is not None:
             self._check(change[0], bin_name, recognition, gained)
             if gained is not None:
-                yield from self._account(change[0].item, bin_name, recognition, gained, expected,
-                                         unidentified_source, came_unseen)
+                came_unseen = yield from self._account(change[0].item, bin_name, recognition, gained, expected,
+                                                       unidentified_source, came_unseen)
+        account_arrival(self, bin_name, came_unseen)
         return Status.SUCCESS
 
     def _account(self, entry: str, bin_name: str, recognition, gained: float, expected: float | None,
                  unidentified_source: bool, came_unseen: float = 0.0):
         """What the destination's gain says of the object tracked as `entry` (`expected`: the
         catalog mass of the name it was recognized as; `came_unseen`: what the destination
-        gained between its last placement and this one's first reading) (a routine)."""
+        gained between its last placement and this one's first reading). Returns what of
+        `came_unseen` this pick does not explain (a routine)."""
         name = recognition.name if recognition is not None else None
         mass = expected if expected is not None else (recognition.measured_mass if recognition else None)
         if self._nothing_arrived(gained, mass):
             with self.task.critical():
                 where = yield from self._not_there(entry, bin_name, mass, unidentified_source)
             self.feedback_message = f"{name or 'unknown'} did not stay in {bin_name}: {where}"
-            return
+            return came_unseen
         contradicted = expected is not None and abs(gained - expected) > self.task.policy.recheck_gain_kg
         if recognition is not None and (
                 entry == self.task.state.UNKNOWN or recognition.measured_mass is None or contradicted):
@@ -99,6 +102,9 @@ class PlaceInStorage(TaskBehaviour):
             # If this bin had gained as much before the object was let go, it fell in here.
             here = abs(came_unseen - missing) <= 2.0 * self.task.policy.by_weight_kg
             yield from account_unseen_change(self, -missing, landed=bin_name if here else None)
+            if here:
+                return 0.0
+        return came_unseen
 
     def _sure(self, recognition) -> bool:
         """A name the tracker may be told: recognized with confidence."""
@@ -141,6 +147,7 @@ class PlaceInStorage(TaskBehaviour):
             state.move(entry, bin_name, where, now)
         else:
             state.remove(bin_name, entry, now)
+            state.note_unplaced([entry], mass, bin_name, now)
             where = None
         state.touch(source, now)
         self.task.emit("not_placed", bin=bin_name, item=entry, found_in=where)

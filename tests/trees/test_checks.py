@@ -90,6 +90,25 @@ def test_a_drop_into_another_bin_is_tracked_there_by_that_bins_scale(cell_with_s
     assert task.cell.arm.pose().position == task.cell.arm._home_pose().position  # home, out of the cameras' view
 
 
+def test_a_put_back_that_leaves_the_source_heavier_brought_something_in_from_the_bin_that_lost_it(
+        cell_with_scale):
+    """What was held is let go over the tote and the tote weighs 356 g more than before the
+    pick, while bin-a, which lists the socks, weighs 356 g less: the held object is back, and
+    the socks came in with it (pulled off bin-a's pile). They move to the tote; nothing
+    moves into bin-a (before, an entry of the tote went to bin-a, whose scale had matched
+    the tote's "loss" of -356 g)."""
+    task, events = cell_with_scale(1356.0, good_spots=())
+    task.masses = {"cup": 0.2, "socks": 0.356, "brick": 0.9}
+    scale_under_bin_a(task, 144.0)
+    task.state.add("bin-a", "socks")
+    task.state.note_reading("bin-a", 0.5)
+    write(source_grams_before=1000.0)
+    assert tick(StillHolding(), task) is Status.FAILURE
+    assert task.state.snapshot() == {"tote": ["cup", "socks"], "bin-a": []}
+    assert events == [("unseen_change", {"location": "tote", "change_g": 356.0, "item": "socks", "other": "bin-a"}),
+                      ("dropped", {"back_in_source": True, "name": None})]
+
+
 def test_a_stow_source_that_lists_unidentified_objects_loses_one_to_a_drop_outside(cell_with_scale):
     """A stow's tote lists only how many objects it holds: an object dropped outside every
     bin, named by weight or not, takes one of those entries with it."""
@@ -382,3 +401,79 @@ def test_an_entry_light_enough_to_hide_under_the_scales_reading_stays_listed(scr
     assert task.state.snapshot()["tote"] == ["tape"]
     assert [e for e, _ in events] == ["not_there"] and events[0][1]["items"] == ["cup"]
     assert check.feedback_message == "source is empty to the cameras, but the tracker lists 1 there"
+
+
+def test_a_loss_shared_between_a_bin_and_no_bin_takes_an_entry_to_each(stow_tote):
+    """The tote is 622 g short; no scale gained all of it, bin-a's gained 100 g: a double
+    pick let go over the wall between them dropped the index cards into bin-a and the
+    spray bottle to the floor. One entry goes to bin-a, one leaves for no location and is
+    kept as unplaced, with its weight, for a later gain to find."""
+    task, events = stow_tote(378.0)
+    task.masses = {"cards": 0.102, "spray": 0.52, "cup": 0.2}
+    scale_under_bin_a(task, 600.0)
+    task.state.note_reading("bin-a", 0.5)
+    task.state.add("bin-a", "unknown")
+    tick(WeighAndReconcile(), task)
+    assert task.state.snapshot() == {"tote": ["unknown"], "bin-a": ["unknown", "unknown"]}
+    assert events == [("unseen_change", {"location": "tote", "change_g": -622.0, "items": ["unknown", "unknown"],
+                                         "found_in": ["bin-a", None]})]
+    assert [(u.entries, round(u.kg, 3)) for u in task.state.unplaced] == [(("unknown",), 0.522)]
+    assert task.state.weighed["bin-a"] == pytest.approx(0.6)  # bin-a's gain is explained now
+
+
+def test_a_gain_that_a_bin_lost_brings_every_entry_that_weighs_it(stow_tote):
+    """A grasp near the wall pulled two objects off bin-a's pile into the tote: the tote
+    gained 210 g and bin-a lost as much, the mouse traps (94 g) and an unidentified one
+    (the 116 g robots book is the only untracked item that fits). Both entries move."""
+    task, events = stow_tote(1210.0)
+    task.masses = {"mouse_traps": 0.094, "robots": 0.116, "brick": 0.9}
+    scale_under_bin_a(task, 290.0)
+    for entry in ("mouse_traps", "unknown"):
+        task.state.add("bin-a", entry)
+    task.state.note_reading("bin-a", 0.5)
+    tick(WeighAndReconcile(), task)
+    assert task.state.snapshot() == {"tote": ["mouse_traps"] + ["unknown"] * 4, "bin-a": []}
+    assert events == [("unseen_change", {"location": "tote", "change_g": 210.0, "items": ["mouse_traps", "unknown"],
+                                         "other": "bin-a"})]
+
+
+def test_a_gain_nothing_lost_is_what_left_for_no_location_and_weighs_as_much(stow_tote):
+    """The pie plates (104 g) left the tote for no bin the scales could name (they lay across
+    the wall); now the tote is 104 g heavier and no scale lighter: they are back."""
+    task, events = stow_tote(1104.0)
+    task.masses = {"pie_plates": 0.104, "cup": 0.2}
+    task.state.note_unplaced(["pie_plates"], 0.104, "tote")
+    tick(WeighAndReconcile(), task)
+    assert sorted(task.state.snapshot()["tote"]) == ["pie_plates", "unknown", "unknown", "unknown"]
+    assert events == [("unseen_change", {"location": "tote", "change_g": 104.0, "item": "pie_plates"})]
+    assert task.state.unplaced == []
+
+
+def test_a_loss_as_heavy_as_a_bins_unexplained_arrival_went_there(stow_tote):
+    """bin-a gained 104 g at its last placement that nothing explained (knocked in during
+    the transfer; that reading is noted); the tote, weighed after, is 104 g short: the
+    object is in bin-a."""
+    task, events = stow_tote(896.0)
+    task.masses = {"pie_plates": 0.104, "cup": 0.2}
+    scale_under_bin_a(task, 604.0)
+    task.state.note_reading("bin-a", 0.604)
+    task.state.note_arrival("bin-a", 0.104)
+    tick(WeighAndReconcile(), task)
+    assert task.state.snapshot() == {"tote": ["unknown", "unknown"], "bin-a": ["unknown"]}
+    assert events == [("unseen_change", {"location": "tote", "change_g": -104.0, "item": "unknown",
+                                         "other": "bin-a"})]
+    assert task.state.arrivals == []
+
+
+def test_an_object_the_source_no_longer_listed_is_still_listed_where_its_scale_says_it_went(stow_tote):
+    """The tote's list is already empty (an object picked from beside it took one of its
+    entries), yet its scale lost 72 g and bin-a's gained 72 g: bin-a lists an unidentified
+    object more, as its scale says, rather than nothing moving."""
+    task, events = stow_tote(928.0)
+    task.masses = {"spoons": 0.072, "cup": 0.2}
+    task.state.contents["tote"] = []
+    scale_under_bin_a(task, 572.0)
+    task.state.note_reading("bin-a", 0.5)
+    tick(WeighAndReconcile(), task)
+    assert task.state.snapshot() == {"tote": [], "bin-a": ["unknown"]}
+    assert events == [("unseen_change", {"location": "tote", "change_g": -72.0, "item": "unknown", "other": "bin-a"})]

@@ -35,7 +35,8 @@ class BinScale(Scale):
 @pytest.fixture
 def placing(scripted):
     def make(recognition, arrives_g, tote=("unknown", "unknown"), tote_now_g=800.0,
-             masses=(("cup", 0.2), ("mug", 0.35)), bin_a=(), bin_a_noted_g=None, bin_a_before_g=0.0):
+             masses=(("cup", 0.2), ("mug", 0.35)), bin_a=(), bin_a_noted_g=None, bin_a_before_g=0.0,
+             unplaced=()):
         task, events = scripted(good_spots=((0.6, 0.0),), tote_grams=tote_now_g)
         scale = BinScale(task.cell.suction, arrives_g, bin_a_before_g)
         scale.configure()
@@ -47,6 +48,8 @@ def placing(scripted):
                                                 task.masses)
         if bin_a_noted_g is not None:  # bin-a's reading after its last placement
             task.state.note_reading("bin-a", bin_a_noted_g / 1000.0)
+        for entries, kg in unplaced:  # what left the tote earlier for no location the scales could name
+            task.state.note_unplaced(entries, kg, "tote")
         task.recognizer = SimpleNamespace(temperature=0.05)
         py_trees.blackboard.Blackboard.clear()
         writer = py_trees.blackboard.Client(name="test")
@@ -215,3 +218,28 @@ def test_a_name_the_gain_is_off_from_but_still_settles_stays(placing):
     task, events, _ = placing(seen("cup", 0.9), arrives_g=225.0)
     assert task.state.snapshot()["bin-a"] == ["cup"]
     assert "unidentified" not in kinds(events) and "identified" not in kinds(events)
+
+
+def test_what_left_the_tote_for_no_bin_and_later_came_into_the_destination_is_listed_there(placing):
+    """An unidentified object left the tote for no bin any scale named then (it lay across
+    the wall between them, fault-mix seed 29494's pie plates); bin-a, weighed at 100 g after
+    its last placement, reads 204 g before the cup is placed: it has slid in since. It is
+    listed in bin-a, no longer unplaced."""
+    task, events, _ = placing(seen("cup", 0.9), arrives_g=200.0, tote=("unknown",) * 3, bin_a=("unknown",),
+                              bin_a_noted_g=100.0, bin_a_before_g=204.0, unplaced=[(["unknown"], 0.104)])
+    assert task.state.snapshot() == {"tote": ["unknown", "unknown"], "bin-a": ["cup", "unknown", "unknown"]}
+    assert dict(events)["unseen_change"] == {"location": "bin-a", "change_g": 104.0, "item": "unknown",
+                                             "other": "tote"}
+    assert task.state.unplaced == [] and task.state.arrivals == []
+
+
+def test_a_gain_of_the_destination_nothing_explains_is_kept_for_a_later_loss(placing):
+    """The same 104 g gain with nothing unplaced (the tote, where it came from, is weighed
+    only at the next capture): nothing is listed for it yet, and the gain is kept as an
+    arrival for that capture's loss to find (`trees.checks.share_out_loss`)."""
+    task, events, _ = placing(seen("cup", 0.9), arrives_g=200.0, tote=("unknown",) * 3, bin_a=("unknown",),
+                              bin_a_noted_g=100.0, bin_a_before_g=204.0, unplaced=[(["unknown"], 0.3)])
+    assert task.state.snapshot()["bin-a"] == ["cup", "unknown"]
+    assert "unseen_change" not in kinds(events)
+    assert [(a.location, round(a.kg, 3)) for a in task.state.arrivals] == [("bin-a", 0.104)]
+    assert len(task.state.unplaced) == 1  # 300 g is not what came in
