@@ -30,13 +30,11 @@ from hal.actions import Timer
 from hal.errors import HalError, ProtectiveStop
 from hal.interfaces import Arm, LifecycleState, ParallelGripper, SuctionCup
 from trees.base import TaskBehaviour
-from trees.checks import check_source_after_release, put_back_and_check, report_drop
-from trees.tools import holding, let_go_over_a_location, over_location, rise_to_travel_height
+from trees.checks import let_go_in_place_and_check, put_back_and_check, report_drop
+from trees.tools import holding, let_go_over_a_location, low_in, rise_to_travel_height
 
 BACKOFF_S = (0.05, 0.2, 0.8)  # waits before each reconnect attempt
 LATCH_POLL_S = 0.5  # while latched, how often the tree looks for the acknowledgement
-#: A tool this far or more below travel height over the source is in the clutter, picking.
-IN_CLUTTER_M = 0.01
 
 
 class DeviceFaulted(TaskBehaviour):
@@ -128,18 +126,18 @@ class RecoverDevice(TaskBehaviour):
         cell, motion = self.task.cell, self.task.motion
         held = holding(cell)
         reason = f"{self.read('fault').device} fault"
-        let_go_here = not held or self._low_in_source(cell, motion)
-        if let_go_here:
+        if held and low_in(cell, self.source(), motion):
+            yield from let_go_in_place_and_check(self, reason, f"when let go after the {reason}")
+            yield arm.start_home()
+            return
+        if not held:
             # as a failed grasp does: let go where the tool is before it rises, so what the
             # fingers caught without the gripper seeing it stays there (a jaw timeout had
             # pinched a sponge that the reading missed, and the arm carried it home and out);
             # jaws away from every location go back over the source first
             yield from let_go_over_a_location(cell, self.source(), motion)
         yield from rise_to_travel_height(cell, motion)  # slowly out of the clutter first
-        if held and let_go_here:
-            self.task.emit("put_back", location=self.source(), reason=reason, in_place=True)
-            yield from check_source_after_release(self, where=f"when let go after the {reason}")
-        elif holding(cell):
+        if holding(cell):
             placing = self.read("placing")
             if placing is not None:  # over its destination: the next attempt places it
                 self.task.emit("kept_for_placing", bin=placing.bin, reason=reason)
@@ -148,11 +146,6 @@ class RecoverDevice(TaskBehaviour):
         elif held:  # it slipped out on the way up (over a bin, it fell in there): the scales say where
             yield from report_drop(self, None, where=f"rising after the {reason}", name_by_weight=False)
         yield arm.start_home()
-
-    def _low_in_source(self, cell, motion) -> bool:
-        """The tool is inside the source's walls, below travel height: where it picks."""
-        xyz = cell.arm.pose().xyz
-        return over_location(cell, xyz) == self.source() and float(xyz[2]) < motion.safe_z - IN_CLUTTER_M
 
 
 class MotionRefused(TaskBehaviour):

@@ -269,3 +269,19 @@ def test_the_recovery_backs_out_of_the_clutter_slowly_before_it_rises(scripted):
     assert back_speed == motion.approach_speed
     assert up == pytest.approx((0.1, 0.0, motion.safe_z)) and (up_speed or 1.0) > back_speed
     assert "put_back" in [k for k, _ in events]
+
+
+def test_a_wind_down_halted_mid_pick_lets_go_where_the_tool_is(scripted):
+    # the budget ran out with the cup sealed down in the tote: what it holds stays where it lay
+    from trees.wind_down import PutDownHeld
+    task, events = scripted(good_spots=[(0.1, 0.0)])
+    arm, suction = task.cell.arm, task.cell.suction
+    arm.move_to(Pose((0.1, 0.0, 0.05), (1.0, 0.0, 0.0, 0.0)))
+    suction.on()
+    task.ending = "budget spent (100 s)"
+    assert tick(PutDownHeld("put down"), task) is Status.SUCCESS
+    assert [k for k, _ in events] == ["put_back"]
+    assert events[0][1] == {"location": "tote", "reason": "budget spent (100 s)", "in_place": True}
+    moves = [pos for kind, pos in arm.log if kind == "move_to"]
+    assert (0.0, 0.0, 0.35) not in moves and not suction.reading().sealed
+    assert arm.at.position == (0.6, 0.0, 0.55)
