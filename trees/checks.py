@@ -341,19 +341,6 @@ def put_back_and_check(behaviour: TaskBehaviour, reason: str, where: str, **even
     yield from check_source_after_release(behaviour, where=where)
 
 
-def let_go_in_place_and_check(behaviour: TaskBehaviour, reason: str, where: str):
-    """What the tool holds down in the source (`trees.tools.low_in`) is let go where it is,
-    and the tool backs out and rises: it still lies where it lay, rather than being lifted
-    out of the clutter (dragging its neighbours over the wall) and put back on the pile.
-    Said as a `put_back` with `in_place`, and checked with the source scale as
-    `put_back_and_check` does. A routine."""
-    task, source = behaviour.task, behaviour.source()
-    yield from let_go_over_a_location(task.cell, source, task.motion)
-    yield from rise_to_travel_height(task.cell, task.motion)
-    task.emit("put_back", location=source, reason=reason, in_place=True)
-    yield from check_source_after_release(behaviour, where=where)
-
-
 def _report_drop(behaviour: TaskBehaviour, name: str | None, where: str | None, name_by_weight: bool):
     task = behaviour.task
     cell = task.cell

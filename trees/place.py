@@ -1,8 +1,6 @@
 """Place the held object where the task wants it: over a spot, lower until contact, release."""
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from py_trees.common import Status
 
 from perception.recognition import identify
@@ -10,15 +8,6 @@ from trees.base import TaskBehaviour
 from trees.checks import (account_arrival, account_unseen_change, landed_in, note_reading, reconcile_location,
                           report_drop, weigh_source_against_before)
 from trees.tools import carry_over, holding, lower_and_release
-
-
-@dataclass(frozen=True)
-class Placing:
-    """A placement under way (the blackboard's `placing`): its destination, and what that
-    destination gained unseen before it (kg), which the placement accounts when it lets go."""
-
-    bin: str
-    came_unseen_kg: float = 0.0
 
 
 class PlaceInStorage(TaskBehaviour):
@@ -39,38 +28,21 @@ class PlaceInStorage(TaskBehaviour):
     """
 
     READS = ("recognition", "source_grams_before")
-    WRITES = ("placed", "placing")
+    WRITES = ("placed",)
 
     def step(self):
+        cell, motion, planner = self.task.cell, self.task.motion, self.task.planner
+        arm = cell.arm
         recognition = self.read("recognition")
         name = recognition.name if recognition is not None else None
         goal = self.task.goal
-        cell, planner = self.task.cell, self.task.planner
-        interrupted = self.read("placing")  # a placement of this object a fault broke off: the tool is over its bin
-        if interrupted is not None:
-            bin_name = interrupted.bin
-        elif goal is not None:
-            bin_name = goal.destination(name, self.source())
-        else:
-            bin_name = planner.choose_bin(cell.storage())
-        # set while the object is on its way: a device fault meanwhile leaves it set, and the
-        # recovery keeps the object held for the next attempt to place (`HeldForPlacing`)
-        self.bb.placing = Placing(bin_name)
-        status = yield from self._place(recognition, name, bin_name, interrupted)
-        self.bb.placing = None
-        return status
-
-    def _place(self, recognition, name: str | None, bin_name: str, interrupted: Placing | None):
-        cell, motion, planner = self.task.cell, self.task.motion, self.task.planner
+        bin_name = goal.destination(name, self.source()) if goal is not None else planner.choose_bin(cell.storage())
         loc = cell.locations[bin_name]
         scale = cell.scale_of(bin_name)
         before = (yield from self.weigh(scale)) if scale is not None else None
         came_unseen = 0.0  # kg the destination gained since its last placement: what fell in meanwhile
-        if interrupted is not None and interrupted.bin == bin_name:  # weighed then; not since
-            came_unseen = interrupted.came_unseen_kg
         if scale is not None:  # something that fell out of it since the last placement leaves the tracker
-            came_unseen += (yield from reconcile_location(self, bin_name, before, gains=False)) or 0.0
-        self.bb.placing = Placing(bin_name, came_unseen)
+            came_unseen = (yield from reconcile_location(self, bin_name, before, gains=False)) or 0.0
         index = planner.place_index(bin_name)
         spot = planner.place_spot(loc.center, loc.size, index)
         yield from carry_over(cell, spot, motion)
@@ -233,22 +205,3 @@ class PlaceInStorage(TaskBehaviour):
         for d in state.check(change, measured):
             self.task.emit("discrepancy", location=d.location, item=change.item,
                            expected_kg=round(d.expected_kg, 4), measured_kg=round(d.measured_kg, 4))
-
-
-class HeldForPlacing(TaskBehaviour):
-    """SUCCESS when a device fault interrupted the last placement and the tool still holds
-    that object: the attempt goes straight on to place it (the recovery kept it high over
-    its destination, `trees.recovery.RecoverDevice`), with the recognition it had. Else
-    FAILURE, and the attempt picks something."""
-
-    WRITES = ("placing",)
-
-    def step(self) -> Status:
-        placing = self.read("placing")
-        if placing is None:
-            return Status.FAILURE
-        if not holding(self.task.cell):
-            self.bb.placing = None
-            return Status.FAILURE
-        self.feedback_message = f"still holding what was being placed in {placing.bin}"
-        return Status.SUCCESS

@@ -4,12 +4,10 @@
     ├── device fault (sequence)
     │   ├── a device faulted?          the blackboard's `fault` record
     │   └── recover device             close + configure + activate with backoff;
-    │                                  after the arm, the cup or the jaws: what the tool
-    │                                  holds low in the source is let go there, what it
-    │                                  was placing stays held over its bin for the next
-    │                                  attempt (`placing`), anything else is put back
-    │                                  into the source bin; the arm goes home (a tool
-    │                                  that holds nothing lets go before it rises). A protective stop
+    │                                  after the arm, the cup or the jaws, the arm goes
+    │                                  home, and whatever the tool still holds is put
+    │                                  back into the source bin (a tool that holds
+    │                                  nothing lets go before it rises). A protective stop
     │                                  (a collision, an e-stop) latches first: the cell
     │                                  holds until an operator acknowledges it
     └── motion refused (sequence)
@@ -30,8 +28,8 @@ from hal.actions import Timer
 from hal.errors import HalError, ProtectiveStop
 from hal.interfaces import Arm, LifecycleState, ParallelGripper, SuctionCup
 from trees.base import TaskBehaviour
-from trees.checks import let_go_in_place_and_check, put_back_and_check, report_drop
-from trees.tools import holding, let_go_over_a_location, low_in, rise_to_travel_height
+from trees.checks import put_back_and_check, report_drop
+from trees.tools import holding, let_go_over_a_location, rise_to_travel_height
 
 BACKOFF_S = (0.05, 0.2, 0.8)  # waits before each reconnect attempt
 LATCH_POLL_S = 0.5  # while latched, how often the tree looks for the acknowledgement
@@ -53,7 +51,7 @@ class DeviceFaulted(TaskBehaviour):
 class RecoverDevice(TaskBehaviour):
     """Reconnect the faulted device with backoff; home the arm and put back what it holds."""
 
-    READS = ("source_grams_before", "placing")
+    READS = ("source_grams_before",)
     WRITES = ("fault",)
 
     def step(self):
@@ -115,21 +113,8 @@ class RecoverDevice(TaskBehaviour):
         self.task.emit("acknowledged", device=device)
 
     def _home_and_put_back(self, arm: Arm):
-        """After the arm, the cup or the jaws recovered: leave nothing held where it could
-        fall out of the cell, then home. What the tool holds low in the source (a fault
-        while picking: the jaws timed out closing, the cup sealed as the arm faulted) is
-        let go where it is, where it lay, rather than lifted out of the clutter (dragging
-        its neighbours over the wall) and put back on the pile; what it holds over a
-        destination it was being placed in stays held, high, for the next attempt to
-        place (`placing`: carried back to the source, it crossed the floor twice more and
-        was picked again); anything else is put back into the source."""
         cell, motion = self.task.cell, self.task.motion
         held = holding(cell)
-        reason = f"{self.read('fault').device} fault"
-        if held and low_in(cell, self.source(), motion):
-            yield from let_go_in_place_and_check(self, reason, f"when let go after the {reason}")
-            yield arm.start_home()
-            return
         if not held:
             # as a failed grasp does: let go where the tool is before it rises, so what the
             # fingers caught without the gripper seeing it stays there (a jaw timeout had
@@ -137,11 +122,8 @@ class RecoverDevice(TaskBehaviour):
             # jaws away from every location go back over the source first
             yield from let_go_over_a_location(cell, self.source(), motion)
         yield from rise_to_travel_height(cell, motion)  # slowly out of the clutter first
-        if holding(cell):
-            placing = self.read("placing")
-            if placing is not None:  # over its destination: the next attempt places it
-                self.task.emit("kept_for_placing", bin=placing.bin, reason=reason)
-                return
+        reason = f"{self.read('fault').device} fault"
+        if holding(cell):  # still holding: back where it came from, then start over
             yield from put_back_and_check(self, reason, f"when put back after the {reason}")
         elif held:  # it slipped out on the way up (over a bin, it fell in there): the scales say where
             yield from report_drop(self, None, where=f"rising after the {reason}", name_by_weight=False)

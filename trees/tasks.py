@@ -12,23 +12,18 @@
             └── recover
 
     attempt (sequence, memory)
-    ├── something to place (selector, memory)
-    │   ├── held for placing?  (a device fault interrupted the last placement and the
-    │   │                       recovery kept the object, high over its destination)
-    │   └── pick and recognize (sequence, memory)
-    │       ├── choose source      (stow: the tote; pick: the bin with the most wanted items)
-    │       ├── capture source
-    │       ├── propose suction    (sets source_empty when nothing is left, to the cameras or
-    │       │                       to the source scale and the tracker)
-    │       ├── propose grasps     (grasp down and flush grasps, when the cell has jaws)
-    │       ├── prefer targets     (pick: proposals on what looks like a wanted item score higher)
-    │       ├── select proposal    (planner: scores, gammas, suppression, alternatives)
-    │       ├── pick with primitive (each alternative with its primitive, then lift:
-    │       │                        trees/primitives.py)
-    │       ├── present to cameras
-    │       ├── still holding?     (dropped in transfer: perceive again)
-    │       ├── recognize          (product images + weight delta, among what the source holds)
-    │       └── single pick?       (a double pick goes back into the source)
+    ├── choose source      (stow: the tote; pick: the bin with the most wanted items)
+    ├── capture source
+    ├── propose suction    (sets source_empty when nothing is left, to the cameras or to the
+    │                       source scale and the tracker)
+    ├── propose grasps     (grasp down and flush grasps, when the cell has jaws)
+    ├── prefer targets     (pick: proposals on what looks like a wanted item score higher)
+    ├── select proposal    (planner: scores, gammas, suppression, alternatives)
+    ├── pick with primitive (each alternative with its primitive, then lift: trees/primitives.py)
+    ├── present to cameras
+    ├── still holding?     (dropped in transfer: perceive again)
+    ├── recognize          (product images + weight delta, among what the source holds)
+    ├── single pick?       (a double pick goes back into the source)
     └── place              (the goal's destination: a storage bin, the order's box, or
                             back into another bin for a non-target)
     recover: trees/recovery.py (device faults); wind down: trees/wind_down.py (budget
@@ -52,27 +47,15 @@ from trees.checks import SinglePick, StillHolding
 from trees.conditions import GoalReached, SourceEmpty
 from trees.perceive import CaptureSource, ChooseSource, PreferTargets, ProposeGrasps, ProposeSuction
 from trees.pick import PickWithPrimitives, SelectProposal
-from trees.place import HeldForPlacing, PlaceInStorage
+from trees.place import PlaceInStorage
 from trees.recognize import PresentToCameras, Recognize
 from trees.recovery import create_recovery_tree
 from trees.wind_down import create_wind_down
 
 
 def create_attempt() -> py_trees.behaviour.Behaviour:
-    """One grasp-first-then-recognize cycle, the same for both tasks (the goal differs);
-    a placement a device fault interrupted is finished first."""
+    """One grasp-first-then-recognize cycle, the same for both tasks (the goal differs)."""
     return py_trees.composites.Sequence("attempt", memory=True, children=[
-        py_trees.composites.Selector("something to place", memory=True, children=[
-            HeldForPlacing("held for placing?"),
-            create_pick_and_recognize(),
-        ]),
-        PlaceInStorage("place"),
-    ])
-
-
-def create_pick_and_recognize() -> py_trees.behaviour.Behaviour:
-    """Grasp first, then recognize: what the attempt places, held and named."""
-    return py_trees.composites.Sequence("pick and recognize", memory=True, children=[
         ChooseSource("choose source"),
         CaptureSource("capture source"),
         ProposeSuction("propose suction"),
@@ -84,6 +67,7 @@ def create_pick_and_recognize() -> py_trees.behaviour.Behaviour:
         StillHolding("still holding?"),
         Recognize("recognize"),
         SinglePick("single pick?"),
+        PlaceInStorage("place"),
     ])
 
 

@@ -103,17 +103,6 @@ def over_location(cell: Cell, xy) -> str | None:
     return next((name for name, loc in cell.locations.items() if loc.covers(xy)), None)
 
 
-#: A tool this far or more below travel height over a location is down in it (in the clutter).
-IN_CLUTTER_M = 0.01
-
-
-def low_in(cell: Cell, location: str, motion) -> bool:
-    """The tool is inside `location`'s opening, below travel height: down where it picks
-    (what it holds there is still where it lay)."""
-    xyz = cell.arm.pose().xyz
-    return over_location(cell, xyz) == location and float(xyz[2]) < motion.safe_z - IN_CLUTTER_M
-
-
 def let_go_over_a_location(cell: Cell, source: str, motion) -> Routine:
     """`stop_holding`, but jaws open only over a location: fingers whose gap fell under the
     gripper's detection threshold may still pinch something thin (a pair of gloves by an

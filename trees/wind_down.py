@@ -18,8 +18,8 @@ from py_trees.common import Status
 
 from hal.errors import HalError
 from trees.base import TaskBehaviour
-from trees.checks import let_go_in_place_and_check, put_back_and_check
-from trees.tools import gripping, holding, let_go_over_a_location, low_in, rise_to_travel_height
+from trees.checks import put_back_and_check
+from trees.tools import gripping, holding, let_go_over_a_location, rise_to_travel_height
 
 
 class _StopCondition(TaskBehaviour):
@@ -69,9 +69,8 @@ class StopRequested(_StopCondition):
 
 
 class PutDownHeld(TaskBehaviour):
-    """Whatever the tool holds goes back into the source it came from (let go where it is
-    when the tool is down in the source, halted mid-pick; else over the source's middle);
-    the tool is left empty (vacuum off, jaws open) and the arm home."""
+    """Whatever the tool holds goes back into the source it came from; the tool is left
+    empty (vacuum off, jaws open) and the arm home."""
 
     READS = ("source_grams_before",)
 
@@ -95,10 +94,8 @@ class PutDownHeld(TaskBehaviour):
         cell, motion = self.task.cell, self.task.motion
         source = self.source()
         held = holding(cell)
-        reason = self.task.ending or "wind down"
-        if held and low_in(cell, source, motion):  # halted while picking: it stays where it lay
-            yield from let_go_in_place_and_check(self, reason, f"when let go ({reason})")
-        elif held:
+        if held:
+            reason = self.task.ending or "wind down"
             yield from put_back_and_check(self, reason, f"when put back ({reason})")
         elif gripping(cell) or cell.suction.reading().on:
             yield from let_go_over_a_location(cell, source, motion)

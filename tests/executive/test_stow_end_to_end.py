@@ -177,41 +177,6 @@ def test_injected_camera_and_arm_faults_are_recovered_and_nothing_is_lost(tmp_pa
     assert recovered == {"tote_cam_0", "arm"}
 
 
-PLACE_FAULT = """
-[[faults]]
-device = "arm"
-operation = "guarded_move"
-error = "fault"
-at = [3]
-"""
-
-
-def test_an_arm_fault_while_placing_keeps_the_object_and_places_it_there(tmp_path):
-    # the third guarded move is the first placement's descent into its bin (the first two:
-    # the pick's descent and approach); carried back to the tote instead, the object crossed
-    # the floor twice more and had to be picked and recognized again
-    path = blob_deployment(DEFAULT_DEPLOYMENT, tmp_path, "place-fault.toml", extra=PLACE_FAULT)
-    summary = run_task(load_deployment(path), RunOptions(seed=3, objects=2, runs_dir=tmp_path, run_id="p"),
-                       lambda line: None)
-    assert summary["objects_stowed"] == 2 and summary["state_matches_truth"] is True
-    assert summary["faults"] == 1 == summary["recoveries"] and summary["attempts_total"] == 2
-    records = read_trace(tmp_path / "p" / "trace.jsonl")
-    events = [r for r in records if r.get("kind") == "event" and r["type"] != "hal"]
-    kinds = [e["type"] for e in events]
-    assert "put_back" not in kinds
-    fault = events[kinds.index("fault")]
-    assert fault["node"] == "place" and fault["device"] == "arm"
-    kept = events[kinds.index("kept_for_placing")]
-    placed = [e for e in events if e["type"] == "place"]
-    first_name = next(e["name"] for e in events if e["type"] == "recognition")
-    assert placed[0]["bin"] == kept["bin"] and placed[0]["name"] == first_name and placed[0]["confirmed"]
-    assert placed[0]["tick"] > kept["tick"]
-    ids = {n["name"]: n["id"] for n in records[0]["tree"]}
-    held = [t["tick"] for t in records if t.get("kind") == "tick"
-            for node, status, *_ in t.get("changes", []) if node == ids["held for placing?"] and status == "SUCCESS"]
-    assert held and kept["tick"] < held[0] < placed[0]["tick"]  # the next attempt went straight to placing
-
-
 FAULT_DEPLOYMENT = DEFAULT_DEPLOYMENT.parent / "sim-faults.toml"
 #: What the default demo (seed 7) must at least do; it measured 9 stowed and 9 recognized (README).
 DEMO_MIN_STOWED = 6

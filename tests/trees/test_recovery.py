@@ -20,14 +20,8 @@ def fresh_blackboard():
 
 
 class MoveArm(TaskBehaviour):
-    """Move the arm to `to` (the test's fault makes the move fail there)."""
-
-    def __init__(self, name, to=(0.45, 0.0, 0.3)):
-        super().__init__(name)
-        self.to = to
-
     def step(self):
-        self.task.cell.arm.move_to(Pose(self.to, (1.0, 0.0, 0.0, 0.0)))
+        self.task.cell.arm.move_to(Pose((0.1, 0.0, 0.3), (1.0, 0.0, 0.0, 0.0)))
         return Status.SUCCESS
 
 
@@ -42,14 +36,12 @@ def test_arm_fault_is_recovered_homed_and_the_held_object_put_back(scripted):
     arm, suction = task.cell.arm, task.cell.suction
     suction.on()  # holding something at home
     inject(arm, FaultSpec("arm", "move_to", "fault", at=(1,)))
-    # the move faults over the floor beside the tote
     root = py_trees.composites.Selector("root", memory=True, children=[MoveArm("move"), create_recovery_tree()])
     assert tick(root, task) is Status.SUCCESS  # the move failed, the recovery succeeded
     assert arm.state is LifecycleState.ACTIVE
     assert [k for k, _ in events] == ["fault", "put_back", "recovery"]
     fault = events[0][1]
     assert fault["device"] == "arm" and fault["error"] == "DeviceFault"
-    assert "in_place" not in events[1][1]
     assert events[2][1]["ok"] and events[2][1]["tries"] == 1
     assert arm.at.position == (0.6, 0.0, 0.55)  # home
     moves = [pos for kind, pos in arm.log if kind == "move_to"]
@@ -57,45 +49,6 @@ def test_arm_fault_is_recovered_homed_and_the_held_object_put_back(scripted):
     assert suction.calls[-1] == "off"
     assert task.clock.now() >= BACKOFF_S[0]  # it waited before reconnecting, on the task clock
     assert py_trees.blackboard.Blackboard.get("/task/fault") is None
-
-
-def test_what_the_tool_holds_low_in_the_source_is_let_go_where_it_is(scripted):
-    # a fault while picking (the cup sealed as the arm faulted in the clutter): lifting the
-    # object out and putting it back on the pile would drag its neighbours over the wall
-    task, events = scripted(good_spots=[(0.1, 0.0)])
-    arm, suction = task.cell.arm, task.cell.suction
-    arm.move_to(Pose((0.1, 0.0, 0.3), (1.0, 0.0, 0.0, 0.0)))
-    suction.on()
-    inject(arm, FaultSpec("arm", "move_to", "fault", at=(1,)))
-    root = py_trees.composites.Selector("root", memory=True, children=[
-        MoveArm("move", to=(0.1, 0.0, 0.25)), create_recovery_tree()])
-    assert tick(root, task) is Status.SUCCESS
-    assert [k for k, _ in events] == ["fault", "put_back", "recovery"]
-    assert events[1][1]["in_place"] is True and events[1][1]["location"] == "tote"
-    moves = [pos for kind, pos in arm.log if kind == "move_to"]
-    after_fault = moves[moves.index((0.1, 0.0, 0.25)) + 1:]
-    assert after_fault[0][:2] == (0.1, 0.0)  # straight up from where it let go, released first
-    assert (0.0, 0.0, 0.35) not in moves  # not carried to the source's centre
-    assert not suction.reading().sealed and arm.at.position == (0.6, 0.0, 0.55)
-
-
-def test_what_the_tool_holds_over_its_destination_stays_held_for_the_next_attempt(scripted):
-    from trees.place import Placing
-    task, events = scripted(good_spots=[(0.0, 0.5)])
-    arm, suction = task.cell.arm, task.cell.suction
-    arm.move_to(Pose((0.0, 0.5, 0.35), (1.0, 0.0, 0.0, 0.0)))
-    suction.on()
-    writer = py_trees.blackboard.Client(name="test")
-    writer.register_key(key="/task/placing", access=py_trees.common.Access.WRITE)
-    writer.set("/task/placing", Placing("bin-a"))  # the placement the fault broke off
-    inject(arm, FaultSpec("arm", "move_to", "fault", at=(1,)))
-    root = py_trees.composites.Selector("root", memory=True, children=[
-        MoveArm("move", to=(0.0, 0.5, 0.2)), create_recovery_tree()])
-    assert tick(root, task) is Status.SUCCESS
-    assert [k for k, _ in events] == ["fault", "kept_for_placing", "recovery"]
-    assert events[1][1] == {"bin": "bin-a", "reason": "arm fault"}
-    assert suction.reading().sealed  # still held
-    assert arm.at.position[:2] == (0.0, 0.5) and arm.at.position[2] >= 0.35  # high over bin-a, not home
 
 
 def test_a_device_that_stays_down_fails_after_backoff(scripted):
@@ -228,19 +181,18 @@ def test_an_object_that_slips_out_while_the_recovery_rises_is_a_drop(scripted):
     fault-mix seed 9606 into the bin below, while the tracker kept it in the tote). The
     tote's scale is 66 g short of its reading before the pick: the object left it."""
     from executive.state import StateTracker
-    task, events = scripted(good_spots=[(0.0, 0.5)], tote_grams=934.0)
+    task, events = scripted(good_spots=[(0.1, 0.0)], tote_grams=934.0)
     task.masses = {"sponges": 0.066}
     task.state = StateTracker.for_locations(task.cell.locations, {"tote": ["unknown", "unknown"]}, task.masses)
     writer = py_trees.blackboard.Client(name="test")
     writer.register_key(key="/task/source_grams_before", access=py_trees.common.Access.WRITE)
     writer.set("/task/source_grams_before", 1000.0)
     arm, suction = task.cell.arm, task.cell.suction
-    arm.move_to(Pose((0.0, 0.5, 0.1), (1.0, 0.0, 0.0, 0.0)))
+    arm.move_to(Pose((0.1, 0.0, 0.05), (1.0, 0.0, 0.0, 0.0)))
     suction.on()
     suction.drop_on_lift = True  # lost above 0.2 m
     inject(arm, FaultSpec("arm", "move_to", "fault", at=(1,)))
-    root = py_trees.composites.Selector("root", memory=True, children=[
-        MoveArm("down", to=(0.0, 0.5, 0.05)), create_recovery_tree()])  # into bin-a
+    root = py_trees.composites.Selector("root", memory=True, children=[DescendInTote("down"), create_recovery_tree()])
     assert tick(root, task) is Status.SUCCESS
     drops = [data for kind, data in events if kind == "dropped"]
     assert drops == [{"back_in_source": False, "name": None, "where": "rising after the arm fault"}]
@@ -248,10 +200,10 @@ def test_an_object_that_slips_out_while_the_recovery_rises_is_a_drop(scripted):
 
 
 def test_the_recovery_backs_out_of_the_clutter_slowly_before_it_rises(scripted):
-    """An arm fault with the cup down in the tote, holding: the recovery lets go there and
-    backs the cup out along its axis at the approach speed, then rises at the arm's speed
-    (on fault-mix seed 10202 a full-speed rise from the pile, the socks on the cup, flung a
-    wine glass out of the tote)."""
+    """An arm fault with the cup down in the tote, holding: the recovery backs the cup out
+    along its axis at the approach speed, then rises at the arm's speed (on fault-mix seed
+    10202 a full-speed rise from the pile, the socks on the cup, flung a wine glass out of
+    the tote)."""
     task, events = scripted(good_spots=[(0.1, 0.0)])
     arm, suction = task.cell.arm, task.cell.suction
     arm.move_to(Pose((0.1, 0.0, 0.05), (1.0, 0.0, 0.0, 0.0)))
@@ -269,19 +221,3 @@ def test_the_recovery_backs_out_of_the_clutter_slowly_before_it_rises(scripted):
     assert back_speed == motion.approach_speed
     assert up == pytest.approx((0.1, 0.0, motion.safe_z)) and (up_speed or 1.0) > back_speed
     assert "put_back" in [k for k, _ in events]
-
-
-def test_a_wind_down_halted_mid_pick_lets_go_where_the_tool_is(scripted):
-    # the budget ran out with the cup sealed down in the tote: what it holds stays where it lay
-    from trees.wind_down import PutDownHeld
-    task, events = scripted(good_spots=[(0.1, 0.0)])
-    arm, suction = task.cell.arm, task.cell.suction
-    arm.move_to(Pose((0.1, 0.0, 0.05), (1.0, 0.0, 0.0, 0.0)))
-    suction.on()
-    task.ending = "budget spent (100 s)"
-    assert tick(PutDownHeld("put down"), task) is Status.SUCCESS
-    assert [k for k, _ in events] == ["put_back"]
-    assert events[0][1] == {"location": "tote", "reason": "budget spent (100 s)", "in_place": True}
-    moves = [pos for kind, pos in arm.log if kind == "move_to"]
-    assert (0.0, 0.0, 0.35) not in moves and not suction.reading().sealed
-    assert arm.at.position == (0.6, 0.0, 0.55)
