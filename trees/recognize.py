@@ -14,7 +14,12 @@ from trees.tools import carry, gripping
 
 
 class PresentToCameras(TaskBehaviour):
-    """Carry the object at travel height to the recognition station and capture its cameras."""
+    """Carry the object to the recognition station and capture its cameras: straight up over
+    the source to the station's height first, then across. What hangs below the tool (a
+    long object held by one end) then clears the pile before anything moves sideways, and
+    what rides on it and is shed as the rise starts and stops falls back into the source;
+    carried across at travel height, the held object swept the pile's top over the wall on
+    the station's side (fault-mix seed 34646: three objects at once)."""
 
     WRITES = ("recognition_frames", "tcp_at_capture")
 
@@ -22,8 +27,9 @@ class PresentToCameras(TaskBehaviour):
         cell, motion = self.task.cell, self.task.motion
         arm = cell.arm
         point = np.asarray(cell.recognition.present_point, dtype=float)
-        yield from carry(cell, above(arm.pose().xyz, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
-        yield from carry(cell, above(point, motion.safe_z).xyz, jaws_speed=motion.carry_speed_jaws)
+        high = max(motion.safe_z, float(point[2]))
+        yield from carry(cell, above(arm.pose().xyz, high).xyz, jaws_speed=motion.carry_speed_jaws)
+        yield from carry(cell, above(point, high).xyz, jaws_speed=motion.carry_speed_jaws)
         pose = yield from carry(cell, point, jaws_speed=motion.carry_speed_jaws)
         self.bb.recognition_frames = yield from self.capture([cell.camera(n) for n in cell.recognition.cameras])
         self.bb.tcp_at_capture = pose.xyz

@@ -154,3 +154,21 @@ def test_a_weight_under_half_the_lightest_item_is_no_weight(station):
     assert result.measured_mass is None and event["measured_kg"] is None
     assert event["unusable_weight_kg"] == pytest.approx(0.002)
     assert event["method"] == "unknown"  # not "weight among candidates" naming the 24 g cup
+
+
+def test_the_held_object_rises_over_the_source_to_the_station_height_before_it_crosses(station):
+    # carried across at travel height, what hangs below the tool swept the pile's top over
+    # the tote's wall on the station's side (fault-mix seed 34646: three objects at once)
+    from hal.types import Pose
+    from trees.recognize import PresentToCameras
+    _, task, events, cam = station([{"cup": 0.05}], {"cup": 0.2}, 800.0)
+    arm = task.cell.arm
+    arm.move_to(Pose((-0.1, 0.05, 0.35), (1.0, 0.0, 0.0, 0.0)))  # lifted out of the tote
+    arm.log.clear()
+    present = PresentToCameras()
+    present.setup(task=task)
+    assert run_to_end(present, task)[0] is Status.SUCCESS
+    moves = [pos for kind, pos in arm.log if kind == "move_to"]
+    assert moves[0] == pytest.approx((-0.1, 0.05, 0.5))  # straight up, over the tote
+    assert moves[1] == pytest.approx((0.6, 0.0, 0.5))  # then across, at the station's height
+    assert arm.at.position == pytest.approx((0.6, 0.0, 0.5)) and cam.captures >= 1
