@@ -139,7 +139,7 @@ def _account_gain(behaviour: TaskBehaviour, location: str, gained_kg: float, oth
     from the location whose scale lost it; else what left some location for none the
     scales could name and weighs as much (`StateTracker.claim_unplaced`) is here; else one
     unidentified object came in. Returns (entries, the location they came from) (a routine)."""
-    task, state = behaviour.task, behaviour.task.state
+    state = behaviour.task.state
     if other is None:  # the location whose scale lost as much
         other = yield from landed_in(behaviour, -gained_kg, besides=location)
     if other is not None:
@@ -148,12 +148,22 @@ def _account_gain(behaviour: TaskBehaviour, location: str, gained_kg: float, oth
             state.move(entry, other, location, now)
         if entries:
             return entries, other
-    claimed = state.claim_unplaced(gained_kg, 2.0 * task.policy.by_weight_kg)
-    entries = list(claimed.entries) if claimed is not None else [state.UNKNOWN]
-    for entry in entries:
+    claimed = _claim_unplaced(behaviour, location, gained_kg, now)
+    if claimed is None:
+        state.add(location, state.UNKNOWN, now)
+        return [state.UNKNOWN], (other if other != location else None)
+    return list(claimed.entries), (claimed.source if claimed.source != location else None)
+
+
+def _claim_unplaced(behaviour: TaskBehaviour, location: str, kg: float, now: float):
+    """What left some location earlier for none the scales could name and weighs `kg`
+    (`StateTracker.claim_unplaced`, within twice `policy.by_weight_kg`), listed at
+    `location` now; the claimed group, or None."""
+    state = behaviour.task.state
+    claimed = state.claim_unplaced(kg, 2.0 * behaviour.task.policy.by_weight_kg)
+    for entry in claimed.entries if claimed is not None else ():
         state.add(location, entry, now)
-    came_from = other if claimed is None else claimed.source
-    return entries, (came_from if came_from != location else None)
+    return claimed
 
 
 def share_out_loss(behaviour: TaskBehaviour, location: str, lost_kg: float, landed: str | None = None):
@@ -171,10 +181,7 @@ def share_out_loss(behaviour: TaskBehaviour, location: str, lost_kg: float, land
     now, tolerance = task.clock.now(), task.policy.by_weight_kg
     changes = {}
     if landed is None:  # the scales read once: until one gained all of it, else every one
-        changes = yield from changes_elsewhere(behaviour, besides=location, stop_at=lost_kg)
-        landed = _changed_by(changes, lost_kg, tolerance)
-        if landed is not None:
-            _note_change(state, landed, changes[landed])
+        landed, changes = yield from _gained_all(behaviour, lost_kg, besides=location)
     if landed is None:
         arrival = state.claim_arrival(lost_kg, 2.0 * tolerance, besides=location)
         landed = arrival.location if arrival is not None else None
@@ -239,12 +246,10 @@ def account_arrival(behaviour: TaskBehaviour, location: str, kg: float) -> None:
     if state is None or kg * 1000.0 <= task.policy.back_in_source_g:
         return
     now = task.clock.now()
-    claimed = state.claim_unplaced(kg, 2.0 * task.policy.by_weight_kg)
+    claimed = _claim_unplaced(behaviour, location, kg, now)
     if claimed is None:
         state.note_arrival(location, kg, now)
         return
-    for entry in claimed.entries:
-        state.add(location, entry, now)
     task.emit("unseen_change", location=location, change_g=round(kg * 1000.0, 1),
               **_said([(list(claimed.entries), claimed.source)]))
 
@@ -397,12 +402,19 @@ def landed_in(behaviour: TaskBehaviour, mass: float, besides: str | None = None)
     """The location other than the source (and `besides`) whose scale reads `mass` kg more
     than the tracker expects there (`StateTracker.baseline_kg`: its last noted reading);
     that reading is noted. None when none does (a routine)."""
+    loc, _ = yield from _gained_all(behaviour, mass, besides)
+    return loc
+
+
+def _gained_all(behaviour: TaskBehaviour, kg: float, besides: str | None = None):
+    """`landed_in`, with what the scales read: (the location, or None; each location's
+    change, `changes_elsewhere`) (a routine)."""
     task = behaviour.task
-    changes = yield from changes_elsewhere(behaviour, besides, stop_at=mass)
-    loc = _changed_by(changes, mass, task.policy.by_weight_kg)
+    changes = yield from changes_elsewhere(behaviour, besides, stop_at=kg)
+    loc = _changed_by(changes, kg, task.policy.by_weight_kg)
     if loc is not None:
         _note_change(task.state, loc, changes[loc])
-    return loc
+    return loc, changes
 
 
 def _changed_by(changes: dict[str, float], kg: float, tolerance_kg: float) -> str | None:
