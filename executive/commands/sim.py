@@ -53,9 +53,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     help="recognition, train split: presentations per known ARC item (default: --samples-per-item)")
     dg.add_argument("--pool-items", type=non_negative_int, default=200,
                     help="recognition: generated products in the train split (default 200)")
-    dg.add_argument("--remix-items", type=non_negative_int, default=0,
-                    help="recognition: remixed known ARC items (their meshes and recoloured print) in the train "
-                         "split, after the generated products (default 0)")
     dg.add_argument("--scenes", type=non_negative_int, default=10, help="scenes per split (default 10)")
     dg.add_argument("--seed", type=non_negative_int, default=0, help="base seed (default 0)")
     dg.add_argument("--workers", type=positive_int, default=1, help="worker processes (default 1)")
@@ -178,7 +175,7 @@ def _recognition_datagen(args: argparse.Namespace) -> int:
     say = (lambda line: None) if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     try:
         config = RecognitionConfig(samples_per_item=args.samples_per_item, pool_items=args.pool_items, seed=args.seed,
-                                   known_samples_per_item=args.known_samples_per_item, remix_items=args.remix_items)
+                                   known_samples_per_item=args.known_samples_per_item)
         meta = generate(args.out, splits, config, overwrite=args.overwrite, progress=say)
     except (ValueError, FileExistsError, ItemError) as exc:
         print(f"pickfirst: sim datagen: {exc}", file=sys.stderr)

@@ -37,7 +37,6 @@ from sim.objects import ObjectSpec
 from sim.pb import p
 from sim.product_images import studio_images
 from sim.product_pool import pool_product
-from sim.product_remix import remix_product
 from sim.render import cam_to_world, intrinsics_matrix, render
 from sim.sensors import rgbd_sensor
 from sim.hinged import body_aabb
@@ -53,7 +52,6 @@ ROD_LENGTH = 0.34
 class RecognitionConfig:
     samples_per_item: int = 4
     pool_items: int = 200
-    remix_items: int = 0  # train split: remixed known ARC items (`sim.product_remix`), after the pool
     known_samples_per_item: int | None = None  # train split, ARC items: this many instead (None: samples_per_item)
     image_size: int = 160  # product images
     seed: int = 0
@@ -65,22 +63,15 @@ class RecognitionConfig:
             raise ValueError(f"known_samples_per_item must be >= 1, got {self.known_samples_per_item}")
         if self.pool_items < 0:
             raise ValueError(f"pool_items must be >= 0, got {self.pool_items}")
-        if self.remix_items < 0:
-            raise ValueError(f"remix_items must be >= 0, got {self.remix_items}")
 
 
-def split_items(items: ItemSet, split: str, pool_items: int, remix_items: int = 0) -> list[tuple[ObjectSpec, str]]:
-    """(spec, source) of a split's items: train = known ARC + pool (generated labels, then
-    remixes of the known items), test = all ARC."""
+def split_items(items: ItemSet, split: str, pool_items: int) -> list[tuple[ObjectSpec, str]]:
+    """(spec, source) of a split's items: train = known ARC + pool, test = all ARC."""
     if split not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
     arc = [(item_spec(i), "arc") for i in items if split == "test" or i.known]
-    if split != "train":
-        return arc
-    pool = [(pool_product(k), "pool") for k in range(pool_items)]
-    bases = [spec for spec, _ in arc]
-    remix = [(remix_product(k, bases), "pool") for k in range(remix_items)]
-    return arc + pool + remix
+    pool = [(pool_product(k), "pool") for k in range(pool_items)] if split == "train" else []
+    return arc + pool
 
 
 def generate(out: str | Path, splits: list[str], config: RecognitionConfig, items: ItemSet | None = None,
@@ -99,7 +90,7 @@ def generate(out: str | Path, splits: list[str], config: RecognitionConfig, item
     _write_json(out / "cameras.json", [{"name": c.name, "width": c.width, "height": c.height,
                                         "K": intrinsics_matrix(c).tolist(), "cam_to_world": cam_to_world(c).tolist()}
                                        for c in cams])
-    per_split = {s: split_items(items, s, config.pool_items, config.remix_items) for s in splits}
+    per_split = {s: split_items(items, s, config.pool_items) for s in splits}
     catalog: dict[str, dict] = {}
     products = out / "products"
     for split in splits:
@@ -135,7 +126,6 @@ def generate(out: str | Path, splits: list[str], config: RecognitionConfig, item
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {"format": FORMAT, "splits": {}}
     meta["splits"].update(counts)
     meta["settings"] = {"samples_per_item": config.samples_per_item, "pool_items": config.pool_items,
-                        "remix_items": config.remix_items,
                         "known_samples_per_item": config.known_samples_per_item,
                         "image_size": config.image_size, "seed": config.seed}
     _write_json(meta_path, meta)

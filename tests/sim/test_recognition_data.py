@@ -102,37 +102,3 @@ def test_pool_products_are_many_distinct_and_repeatable(tmp_path):
     assert len(labels) == 200
     a = pool_product(7, root=tmp_path)
     assert pool_product(7, root=tmp_path) == a and a.name == "pool-0007" and os.path.exists(a.urdf)
-
-
-def test_remixes_wear_a_known_items_recoloured_print_and_repeat(tmp_path, item_subset):
-    import cv2
-
-    from sim.arc_items import item_spec
-    from sim.product_images import studio_images
-    from sim.product_remix import remix_product
-
-    specs = [item_spec(i) for i in item_subset]
-    known = [s for s in specs if s.known]
-    a = remix_product(3, specs, root=tmp_path)  # the novel ones are never a base
-    assert a.name == "remix-0003" and a.photo is None and a.known
-    base = known[3 % len(known)]
-    assert a.item_type == f"remix-{base.item_type}"
-    assert remix_product(3, specs, root=tmp_path) == a  # the same product every time
-    assert open(a.urdf).read().count(os.path.dirname(base.urdf)) >= 1  # the base's own meshes
-    own = cv2.imread(base.texture).astype(int)
-    new = cv2.imread(a.texture).astype(int)
-    assert own.shape == new.shape and np.abs(own - new).mean() > 10  # recoloured, not a copy
-    images = studio_images(a, 96, cache=False)
-    assert len(images) == 5 and all((img != 245).any() for img in images)  # renders show it
-    with pytest.raises(ValueError, match="at least one known item"):
-        remix_product(0, [s for s in specs if not s.known])
-
-
-def test_the_train_split_lists_remixes_after_the_pool(tmp_path, item_subset):
-    generate(tmp_path, ["train"], RecognitionConfig(samples_per_item=1, pool_items=1, remix_items=2, seed=5),
-             items=item_subset)
-    train = json.loads((tmp_path / "train" / "samples.json").read_text())
-    assert [s["item"] for s in train] == ["crayons", "glue_sticks", "pool-0000", "remix-0000", "remix-0001"]
-    catalog = {e["name"]: e for e in json.loads((tmp_path / "products" / "catalog.json").read_text())}
-    assert catalog["remix-0001"]["source"] == "pool" and catalog["remix-0001"]["images"] == 5
-    assert json.loads((tmp_path / "dataset.json").read_text())["settings"]["remix_items"] == 2
