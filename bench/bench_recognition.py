@@ -6,8 +6,9 @@ Times, on the same held objects in the same run, what the tree's `Recognize` spe
 presentation: the colour matcher (`ProductIndex.view_distances`: segmentation, descriptor,
 distances to 40 x 6 product images) and the learned recognizer
 (`LearnedRecognizer.view_distances`: segmentation, crops, the observed streams of K-net and
-N-net on all views in one batch, distances to the cached product features). Prints the
-machine, median [p10, p90] milliseconds of each and their ratio. Data: the test split of
+N-net on all views in one batch, distances to the cached product features; for a model
+that fuses the colour matcher, its distances too). Prints the machine, median [p10, p90]
+milliseconds of each and their ratio. Data: the test split of
 a recognition data set (`make recognition-data`); with none at DIR, one sample per item
 is generated into a temporary folder first (about a minute). No target: exit status 0.
 """

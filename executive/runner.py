@@ -197,7 +197,8 @@ def run_task(deployment: Deployment, options: RunOptions, say: Callable[[str], N
                   "task": {"kind": options.task, "budget_s": budget, "seed": options.seed, "objects": options.objects},
                   "run_id": run_id,
                   "recognizer": {"kind": deployment.perception.recognizer,
-                                 "model": deployment.perception.recognition_model or None},
+                                 "model": deployment.perception.recognition_model or None,
+                                 "colour_fusion": bool(getattr(task.recognizer, "fuses_colour", False))},
                   "affordances": {kind: {"kind": getattr(deployment.perception, kind),
                                          "model": getattr(deployment.perception, f"{kind}_model") or None}
                                   for kind in ("suction", "grasp")}}

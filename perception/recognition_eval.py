@@ -19,7 +19,7 @@ two-stage file gives its N-net, its K-net and both stages), through
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator, Sequence
+from collections.abc import Collection, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -86,11 +86,15 @@ def load_samples(data: str | Path, split: str) -> list[Sample]:
     return list(iter_samples(data, split))
 
 
-def iter_samples(data: str | Path, split: str) -> Iterator[Sample]:
-    """The split's samples one at a time (a train split's images do not fit in memory)."""
+def iter_samples(data: str | Path, split: str, only: Collection[int] | None = None) -> Iterator[Sample]:
+    """The split's samples one at a time (a train split's images do not fit in memory);
+    `only`: just the samples at these positions of `samples.json`, in its order."""
     data = Path(data)
     cams = {c["name"]: c for c in _read_json(data / "cameras.json")}
-    for s in _read_json(data / split / "samples.json"):
+    wanted = None if only is None else {int(k) for k in only}
+    for k, s in enumerate(_read_json(data / split / "samples.json")):
+        if wanted is not None and k not in wanted:
+            continue
         views = []
         for name in s["views"]:
             cam = cams[name]
@@ -119,6 +123,9 @@ MODEL_ROWS = {
     "two-stage": [("n", "Two-stream + GE + MP (N-net)"), ("k", "N-net + AC (K-net)"),
                   (None, "Two-stage K-net + N-net")],
 }
+#: Added to a row's name for a model file's answers fused with the colour matcher's
+#: (`perception.recognition_fusion`; only models that carry a colour temperature).
+COLOUR_ROW = " + colour"
 
 
 def table3(data: str | Path, split: str = "test", weight_sigma_g: float = 1.4, seed: int = 0,
@@ -144,10 +151,11 @@ def table3(data: str | Path, split: str = "test", weight_sigma_g: float = 1.4, s
             rec = LearnedRecognizer(_only_net(record, key), device, str(path))
             rec.index(items)
             learned.append((label, rec))
+    with_colour = [(label + COLOUR_ROW, rec) for label, rec in learned if rec.fuses_colour]
     rng = np.random.default_rng(seed)
     rows: dict[str, list] = {"colour histogram": [], "colour histogram + weight": []}
     said: dict[str, list] = {k: [] for k in rows}
-    for label, _ in learned:
+    for label, _ in learned + with_colour:
         for k in (label, label + " + weight"):
             rows[k], said[k] = [], []
     unseen = 0
@@ -164,10 +172,10 @@ def table3(data: str | Path, split: str = "test", weight_sigma_g: float = 1.4, s
         _put(rows, said, "colour histogram", visual.name if visual else None, known_flag)
         _put(rows, said, "colour histogram + weight", fused.name, known_flag)
         crops: dict[int, list] = {}
-        for label, rec in learned:
+        for label, rec, colour in [(lb, r, None) for lb, r in learned] + [(lb, r, dist) for lb, r in with_colour]:
             if rec.image_size not in crops:
                 crops[rec.image_size] = held_crops(s.views, s.tcp, rec.image_size)
-            ans = rec.answer(crops[rec.image_size])
+            ans = rec.answer(crops[rec.image_size], colour)
             _put(rows, said, label, ans.name, known_flag, ans.known)
             fused = identify(ans.distances, measured, masses, visual_temperature=rec.temperature)
             _put(rows, said, label + " + weight", fused.name, known_flag,

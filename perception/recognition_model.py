@@ -19,6 +19,11 @@ recognizer the recollection threshold chosen on validation data.
 * `view_distances(views, tcp, distances)`: the tree's entry point, as the colour
   matcher's `ProductIndex.view_distances`.
 
+A net may carry a colour temperature (chosen on validation data when it was trained,
+`perception.recognition_fusion`); its answers then add the colour matcher's distances
+of the same presentation divided by it (`view_distances` computes them; `answer` takes
+them), and `fuses_colour` says so. Files written before that carry none: nets alone.
+
 Two stages: the recollection stage calls the object known when K-net's distance to
 the nearest known item is at most the threshold; K-net then answers among the known
 items, else N-net among the novel ones. The other group stays in the distances with
@@ -30,7 +35,7 @@ from __future__ import annotations
 import hashlib
 import io
 import logging
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,6 +46,8 @@ from perception.errors import PerceptionInputError
 from perception.nets.matching import MatchingNet, normalise, to_embedding
 from perception.nets.resnet import ResNet
 from perception.object_crops import held_crops, product_crop
+from perception.recognition import ProductIndex, held_view_distances
+from perception.recognition_fusion import fuse
 from perception.train_loop import read_model_file
 from perception.types import CameraView
 
@@ -135,6 +142,9 @@ class LearnedRecognizer:
             trunks[name] = trunk.to(self.device).eval()
         for key, net in record["nets"].items():
             self._nets[key] = (trunks[net["observed"]], trunks[net["product"]], float(net["temperature"]))
+        # Files written before the colour fusion carry no colour temperature: nets alone.
+        self._colour_t = {key: net.get("colour_temperature") for key, net in record["nets"].items()}
+        self._colour: ProductIndex | None = None
         buf = io.BytesIO()
         torch.save({k: v for k, v in record.items() if k != "trained"}, buf)
         self.digest = hashlib.sha1(buf.getvalue()).hexdigest()
@@ -152,6 +162,11 @@ class LearnedRecognizer:
     @property
     def names(self) -> list[str]:
         return list(self._names)
+
+    @property
+    def fuses_colour(self) -> bool:
+        """Whether answers add the colour matcher's distances (the model file chose a colour temperature)."""
+        return any(t is not None for t in self._colour_t.values())
 
     # ----------------------------------------------------------------- catalog
 
@@ -192,6 +207,8 @@ class LearnedRecognizer:
             self._write_cache(cache_dir, h.hexdigest(), cached)
         item_of = torch.as_tensor(cached["item_of"], device=self.device)
         self._products = {k: (torch.as_tensor(cached[k], device=self.device), item_of) for k in self._nets}
+        if self.fuses_colour:
+            self._colour = ProductIndex([(n, imgs) for n, imgs in items if n in crops], skip_unusable=True)
         return left_out
 
     @staticmethod
@@ -229,20 +246,29 @@ class LearnedRecognizer:
         d = _min_per_item(torch.cdist(obs, prod), item_of, len(self._names)).min(dim=0).values
         return d.cpu().numpy() / temperature
 
-    def answer(self, crops: list[np.ndarray]) -> Answer:
-        """What the crops of one held object (one per camera that saw it) are."""
+    def _with_colour(self, key: str, d: np.ndarray, colour: np.ndarray | None) -> np.ndarray:
+        return d if colour is None else fuse(d, colour, self._colour_t[key])
+
+    def answer(self, crops: list[np.ndarray], colour: Mapping[str, float] | None = None) -> Answer:
+        """What the crops of one held object (one per camera that saw it) are; `colour`:
+        the colour matcher's distances of the same presentation, fused where the model
+        file chose a colour temperature (`perception.recognition_fusion`; the recollection
+        stage reads K-net's own distance)."""
         if not self._names:
             raise PerceptionInputError("recognizer: index a catalog first (LearnedRecognizer.index)")
         if not crops:
             return Answer({}, None, None, 0)
         names = self._names
+        c = None if colour is None else np.array([colour.get(n, np.inf) for n in names])
         known = np.array([n in self.known_names for n in names])
         if not self.two_stage or known.all() or not known.any():
-            d = self._distances("k" if self.two_stage and known.all() else "n", crops)
+            key = "k" if self.two_stage and known.all() else "n"
+            d = self._with_colour(key, self._distances(key, crops), c)
             best = int(np.argmin(d))
             return Answer(dict(zip(names, map(float, d))), names[best], bool(known[best]), len(crops))
         d_k, d_n = self._distances("k", crops), self._distances("n", crops)
         said_known = bool(d_k[known].min() <= float(self.recollection["threshold"]))
+        d_k, d_n = self._with_colour("k", d_k, c), self._with_colour("n", d_n, c)
         group = known if said_known else ~known
         chosen, other = (d_k, d_n) if said_known else (d_n, d_k)
         d = np.where(group, chosen, other + GROUP_PENALTY)
@@ -255,6 +281,10 @@ class LearnedRecognizer:
         crops = held_crops(views, tcp_world, self.image_size)
         if not crops:
             return 0
-        for name, d in self.answer(crops).distances.items():
+        colour = None
+        if self._colour is not None:
+            colour = {}
+            held_view_distances(self._colour, views, tcp_world, colour)
+        for name, d in self.answer(crops, colour).distances.items():
             distances[name] = min(d, distances.get(name, np.inf))
         return len(crops)

@@ -36,6 +36,7 @@ from perception.nets.augment import augment
 from perception.nets.matching import MatchingNet, distance_ratio_loss, multi_anchor_positive, normalise
 from perception.nets.resnet import ResNet, load_state_dict_file
 from perception.recognition_crops import CropSet, Validation, crop_set, validation_split
+from perception.recognition_fusion import calibrate, colour_item_distances, fuse
 from perception.recognition_model import FORMAT, embed, float_state, load_model_record, pairwise_item_distances
 from perception.train_loop import Distributed, Phase, init_distributed, resolve_device, save_model, train_phase
 
@@ -48,7 +49,6 @@ STREAMS = {
     "n-net": (False, True, True, False),
     "k-net": (False, True, True, True),
 }
-TEMPERATURES = np.geomspace(0.01, 10.0, 61)
 
 
 @dataclass
@@ -116,6 +116,7 @@ class Trainer:
                  resume: bool = False, quiet: bool = False, say: Callable[[str], None] | None = None):
         self.config = config
         self.out = Path(out)
+        self.data = Path(data)
         self.checkpoints = Path(checkpoints) if checkpoints else self.out.with_name(self.out.name + ".ckpt")
         self.resume, self.quiet = resume, quiet
         self.device = resolve_device(config.device)
@@ -275,26 +276,18 @@ class Trainer:
             out["val_arc"] = 100.0 * float(right[:nk][arc].mean())
         return out
 
-    def _temperature(self, d: np.ndarray, truth: np.ndarray) -> float:
-        """The distance temperature that maximises the validation log-likelihood of the true item."""
-        best, best_ll = 1.0, -np.inf
-        for t in TEMPERATURES:
-            z = -d / t
-            z -= z.max(axis=1, keepdims=True)
-            ll = float((z[np.arange(len(d)), truth] - np.log(np.exp(z).sum(axis=1))).mean())
-            if ll > best_ll:
-                best, best_ll = float(t), ll
-        return best
-
     def _model_record(self, nets: dict[str, MatchingNet], seconds: float) -> dict:
         c = self.config
         streams: dict[str, dict] = {}
         entries: dict[str, dict] = {}
         validation: dict[str, dict] = {}
         distances = {key: self._val_distances(net) for key, net in nets.items()}
+        colour = self._colour_distances(distances["n"][1])
         for key, net in nets.items():
             d, samples = distances[key]
-            temp = self._temperature(d, self.crops.sample_item[samples])
+            truth = self.crops.sample_item[samples]
+            temp = calibrate(d, truth)  # the net's own, then the colour's beside it
+            colour_temp = calibrate(colour, truth, prior=d / temp, allow_none=True)
             obs_name = f"{key}.observed"
             streams[obs_name] = _half(net.observed.state_dict())
             if net.product is None:
@@ -302,8 +295,11 @@ class Trainer:
             else:
                 prod_name = "teacher" if net.guided else f"{key}.product"  # K- and N-net share the frozen one
                 streams.setdefault(prod_name, _half(net.product.state_dict()))
-            entries[key] = {"observed": obs_name, "product": prod_name, "temperature": temp}
+            entries[key] = {"observed": obs_name, "product": prod_name, "temperature": temp,
+                            "colour_temperature": colour_temp}
             validation[key] = self._figures(d, samples)
+            if colour_temp is not None:
+                validation[key]["with_colour"] = self._figures(fuse(d / temp, colour, colour_temp), samples)
         recollection = None
         if "k" in nets:
             recollection = self._recollection(*distances["k"], entries["k"]["temperature"])
@@ -314,6 +310,13 @@ class Trainer:
             "trained": {"config": asdict(c), "seconds": round(seconds, 1), "history": self.history,
                         "processes": self.dist.world},
         }
+
+    def _colour_distances(self, samples: np.ndarray) -> np.ndarray:
+        """The colour matcher's distances of the validation samples (their full views) to every identity."""
+        start = time.monotonic()
+        out = colour_item_distances(self.data, "train", samples, self.crops.names)
+        self._say(f"train: colour distances of {len(samples)} validation samples in {time.monotonic() - start:.0f} s")
+        return out
 
     def _recollection(self, d: np.ndarray, samples: np.ndarray, temperature: float) -> dict:
         """The threshold on K-net's distance (`d`, from `_val_distances`) to the nearest known

@@ -171,6 +171,43 @@ def test_a_corrupt_product_image_leaves_its_item_out_and_features_are_cached(dat
         LearnedRecognizer.load(two_stage).index([(broken, [np.zeros((40, 40, 3), np.uint8)])])
 
 
+def test_each_net_carries_a_colour_temperature_chosen_on_validation(two_stage):
+    record = load_model_record(two_stage)
+    for key in ("k", "n"):
+        t = record["nets"][key]["colour_temperature"]
+        assert t is None or t > 0  # None: the validation data said the colour adds nothing
+        if t is not None:
+            assert set(record["validation"][key]["with_colour"]) >= {"val_known", "val_novel"}
+
+
+def _with_colour_temperature(path, t, out):
+    record = load_model_record(path)
+    for net in record["nets"].values():
+        net["colour_temperature"] = t
+    torch.save(record, out)
+    return out
+
+
+def test_a_colour_match_decides_between_items_the_network_cannot_tell_apart(two_stage, tmp_path):
+    red = np.full((40, 40, 3), 245, np.uint8)
+    red[8:32, 8:32] = (200, 20, 20)
+    blue = red.copy()
+    blue[8:32, 8:32] = (20, 20, 200)
+    items = [("red", [red]), ("blue", [blue])]
+    plain = LearnedRecognizer.load(_with_colour_temperature(two_stage, None, tmp_path / "plain.pt"))
+    fused = LearnedRecognizer.load(_with_colour_temperature(two_stage, 0.05, tmp_path / "fused.pt"))
+    assert not plain.fuses_colour and fused.fuses_colour
+    for rec in (plain, fused):
+        rec.index(items)
+    crops = [np.full((48, 48, 3), 128, np.uint8)]  # a grey crop: the network sees neither colour
+    colour = {"red": 0.9, "blue": 0.1}
+    assert fused.answer(crops, colour).name == "blue"
+    gap = fused.answer(crops, colour).distances["red"] - fused.answer(crops, colour).distances["blue"]
+    net_gap = plain.answer(crops).distances["red"] - plain.answer(crops).distances["blue"]
+    assert gap - net_gap == pytest.approx(0.8 / 0.05, rel=1e-4)  # the colour's log-likelihood, added
+    assert plain.answer(crops, colour).distances == pytest.approx(plain.answer(crops).distances)  # none chosen
+
+
 def test_eval_prints_the_two_stage_rows_beside_the_colour_matcher(data, two_stage):
     from perception.recognition_eval import markdown, table3
 
@@ -181,6 +218,18 @@ def test_eval_prints_the_two_stage_rows_beside_the_colour_matcher(data, two_stag
         assert name in rows and 0.0 <= rows[name]["mixed"] <= 100.0
     assert rows["Two-stage K-net + N-net + weight"]["counts"]["known"][1] == table["samples"]  # pool items: known
     assert "| Two-stage K-net + N-net |" in markdown(table)
+
+
+def test_eval_adds_the_rows_fused_with_the_colour_matcher(data, two_stage, tmp_path):
+    from perception.recognition_eval import table3
+
+    model = _with_colour_temperature(two_stage, 0.05, tmp_path / "fused.pt")
+    rows = table3(data, "train", models=[model])["rows"]
+    for name in ("Two-stage K-net + N-net", "Two-stage K-net + N-net + colour",
+                 "Two-stage K-net + N-net + colour + weight", "N-net + AC (K-net) + colour"):
+        assert name in rows and 0.0 <= rows[name]["mixed"] <= 100.0
+    assert not any("colour" in name for name in table3(data, "train", models=[
+        _with_colour_temperature(two_stage, None, tmp_path / "plain.pt")])["rows"] if "histogram" not in name)
 
 
 def test_the_runner_builds_what_the_deployment_names(two_stage, caplog):
@@ -211,3 +260,4 @@ def test_the_shipped_model_is_small_and_knows_the_known_arc_items():
 
     known = set(record["known"])
     assert set(KNOWN_ITEMS) <= known and not set(NOVEL_ITEMS) & known  # no novel item was ever trained on
+    assert all(net["colour_temperature"] > 0 for net in record["nets"].values())  # fused with the colour matcher
