@@ -69,7 +69,7 @@ affordance-models: $(STAMP) items
 # The recognition table (docs/recognition-data.md, docs/recognition-nets.md), from nothing: the
 # data set (test: held ARC items; train: known ARC items and the generated pool), every row
 # of the paper's Table 3 trained (the teacher first, each row from it), then all of them
-# against all 40 catalog items in the paper's layout. About 45 minutes on 2 CPU cores.
+# against all 40 catalog items in the paper's layout. About 2 hours on 2 CPU cores.
 RECOGNITION_DATA ?= runs/recognition-data
 RECOGNITION_MODELS ?= runs/recognition-models
 RECOGNITION_ROWS := two-stage ge two-stream siamese
@@ -87,7 +87,7 @@ recognition-table: recognition-data
 	  $(foreach m,nn siamese two-stream ge two-stage,--model $(RECOGNITION_MODELS)/$(m).pt)
 
 # The model the tree uses by default (perception/models/recognition-two-stage.pt): the teacher and
-# the two-stage recognizer of the table, copied into the package. About 20 minutes on 2 CPU cores.
+# the two-stage recognizer of the table, copied into the package. About 30 minutes on 2 CPU cores.
 recognition-model: recognition-data
 	$(TRAIN_RECOGNITION) --method nn --out $(RECOGNITION_MODELS)/nn.pt
 	$(TRAIN_RECOGNITION) --method two-stage --teacher $(RECOGNITION_MODELS)/nn.pt --out $(RECOGNITION_MODELS)/two-stage.pt

@@ -94,6 +94,7 @@ def test_the_learned_two_stage_recognizer_runs_in_the_tree(tmp_path):
     summary, _ = stow(tmp_path, seed=3, objects=3, run_id="learned", deployment=path)
     header = read_trace(tmp_path / "learned" / "trace.jsonl")[0]
     assert header["recognizer"]["kind"] == "two-stage" and header["recognizer"]["model"].endswith(".pt")
+    assert header["recognizer"]["colour_fusion"] is True  # the shipped model carries colour temperatures
     events = [r for r in read_trace(tmp_path / "learned" / "trace.jsonl") if r.get("type") == "recognition"]
     assert summary["recognitions"] == len(events) >= 2
     assert all(e["views_seen"] >= 2 for e in events)  # several cameras, fused
