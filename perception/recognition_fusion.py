@@ -35,10 +35,8 @@ def calibrate(d: np.ndarray, truth: np.ndarray, prior: np.ndarray | None = None,
     (leave `d` out) is a candidate too, tried first."""
     base = np.zeros_like(d) if prior is None else prior
     d = _finite(d)
-    best: float | None = None
+    best = None if allow_none else 1.0
     best_ll = log_likelihood(-base, truth) if allow_none else -np.inf
-    if not allow_none:
-        best = 1.0
     for t in TEMPERATURES:
         ll = log_likelihood(-(base + d / t), truth)
         if ll > best_ll + 1e-12:  # float noise is no improvement
