@@ -4,7 +4,7 @@
     pickfirst sim prepare-items [--items DIR] [--quiet]
 
     pickfirst sim datagen --out DIR [--scenes N] [--seed S] [--workers K] [--ray ADDRESS] [--split train|test|both]
-                          [--objects N] [--suction-trials N] [--grasp-trials N] [--label-radius PX] [--seal-stride PX]
+                          [--objects N] [--suction-trials N] [--grasp-trials N] [--grasp-candidate-trials N] [--label-radius PX] [--seal-stride PX]
                           [--porous-fraction F] [--depth-noise M] [--overwrite] [--quiet]
 
 The scenes, views and labels are made by `sim.datagen` (docs/datagen.md); this command
@@ -66,7 +66,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     dg.add_argument("--suction-trials", type=non_negative_int, default=100,
                     help="suction attempts per view (default 100)")
     dg.add_argument("--grasp-trials", type=non_negative_int, default=40,
-                    help="parallel-jaw attempts per scene (default 40)")
+                    help="parallel-jaw attempts per scene, cells drawn uniformly over the objects (default 40)")
+    dg.add_argument("--grasp-candidate-trials", type=non_negative_int, default=0,
+                    help="more parallel-jaw attempts per scene, drawn where the fingers have room beside an "
+                         "object (default 0)")
     dg.add_argument("--label-radius", type=non_negative_int, default=2,
                     help="pixels around a suction attempt that take its verdict (default 2; 0 = its pixel only)")
     dg.add_argument("--seal-stride", type=non_negative_int, default=4,
@@ -127,7 +130,9 @@ def cmd_datagen(args: argparse.Namespace) -> int:
     from sim.datagen.ray_engine import RayUnavailable
     try:
         config = datagen.DatagenConfig(objects=args.objects, suction_trials=args.suction_trials,
-                                       grasp_trials=args.grasp_trials, label_radius_px=args.label_radius,
+                                       grasp_trials=args.grasp_trials,
+                                       grasp_candidate_trials=args.grasp_candidate_trials,
+                                       label_radius_px=args.label_radius,
                                        seal_label_stride=args.seal_stride, porous_fraction=args.porous_fraction,
                                        depth_noise=args.depth_noise, object_set=args.object_set,
                                        camera_noise=args.camera_noise)

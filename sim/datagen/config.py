@@ -33,7 +33,8 @@ class DatagenConfig:
 
     objects: int = 10  # objects dropped into the bin
     suction_trials: int = 100  # suction attempts per view
-    grasp_trials: int = 40  # parallel-jaw attempts per scene
+    grasp_trials: int = 40  # parallel-jaw attempts per scene, cells drawn uniformly over the objects
+    grasp_candidate_trials: int = 0  # more, drawn where the fingers have room (sim.datagen.grasp_trials)
     label_radius_px: int = 2  # a suction verdict is painted on its pixel's disc of this radius (same object)
     seal_label_stride: int = 4  # dense seal-model labels every this many pixels (label-seal/); 0: none
     porous_fraction: float = 0.1
@@ -47,7 +48,7 @@ class DatagenConfig:
     camera_noise: bool = False  # the cameras' SR300-like sensor model (sim.sensors), as the cell's
 
     def __post_init__(self) -> None:
-        for name in ("objects", "suction_trials", "grasp_trials", "label_radius_px", "seal_label_stride"):
+        for name in ("objects", "suction_trials", "grasp_trials", "grasp_candidate_trials", "label_radius_px", "seal_label_stride"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.objects > POOL_SIZE:

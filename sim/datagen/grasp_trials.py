@@ -13,8 +13,14 @@ object is between the fingers).
 
 Cells are sampled without looking at any prediction: uniformly among the cells whose
 ray straight down meets an object, each with one of the 8 angles r x 22.5 degrees
-(r < 8: a jaw at a and at a + 180 degrees is the same grasp). Every trial starts from
-the settled scene (pybullet restoreState), the jaws parked away from the bin.
+(r < 8: a jaw at a and at a + 180 degrees is the same grasp). Most such attempts close
+on nothing (9 % good on the ARC items), so a method's top picks rarely have a label;
+`candidate` trials are drawn instead among the (cell, angle) pairs where the simulator's
+own heightmap leaves the fingers room: the cell on an object stands at least `MIN_HILL`
+above both finger footprints (`candidate_mask`). That is only where to try, a coarse
+point test, not the baseline's planner (sim never imports perception); the verdict is
+still the physical attempt's. Every trial starts from the settled scene (pybullet
+restoreState), the jaws parked away from the bin.
 """
 from __future__ import annotations
 
@@ -23,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.datagen.scene import Scene, ground_truth_heightmap
+from sim.jaws import FINGER_SIZE
 from sim.pb import p
 
 N_ANGLES = 8  # jaw angles tried: r x 180 / 8 degrees
@@ -34,6 +41,7 @@ SPEED = 0.5  # m/s: 2 mm per physics step
 LIFT = 0.05
 CLOSE_STEPS = 90  # the fingers close fully in ~66 steps
 OPEN_STEPS = 20
+MIN_HILL = 0.02  # a candidate's cell stands this far above both finger footprints (metres)
 
 
 @dataclass(frozen=True)
@@ -44,6 +52,7 @@ class GraspTrial:
     good: bool
     reason: str
     body: int | None  # the object held, if any
+    sampler: str = "uniform"  # how the cell was drawn: "uniform" or "candidate"
 
 
 def jaw_orientation(angle: float) -> tuple[float, float, float, float]:
@@ -83,18 +92,74 @@ def sample_cells(body_map: np.ndarray, bodies: set[int], n: int, rng: np.random.
     return np.stack([cols[pick], rows[pick]], axis=1), angles
 
 
-def run_grasp_trials(scene: Scene, n: int, width: float, rng: np.random.Generator) -> list[GraspTrial]:
-    """`n` grasp trials (fewer if fewer cells show an object) on the scene's heightmap grid."""
+def candidate_mask(height: np.ndarray, on_object: np.ndarray, width: float, resolution: float) -> np.ndarray:
+    """(N_ANGLES, rows, cols) bool: where jaws opened to `width` and closing along angle
+    r x 22.5 degrees have room: the cell is on an object and stands at least `MIN_HILL`
+    above the highest point of both finger footprints (their centres `width` / 2 plus
+    half a finger's thickness either side along the angle, each finger's length across
+    it). A footprint off the grid is no room (the bin wall)."""
+    length, thickness = FINGER_SIZE[0], FINGER_SIZE[1]
+    k = max(1, int(round(thickness / resolution)) | 1)  # odd
+    padded = np.pad(height, k // 2, mode="constant", constant_values=np.inf)
+    square = np.lib.stride_tricks.sliding_window_view(padded, (k, k)).max(axis=(2, 3))
+    reach = (width / 2.0 + thickness / 2.0) / resolution
+    along = np.linspace(-length / 2.0, length / 2.0, 1 + int(round(length / (2.0 * thickness)))) / resolution
+    rows, cols = height.shape
+    out = np.zeros((N_ANGLES, rows, cols), bool)
+    for r in range(N_ANGLES):
+        a = r * np.pi / N_ANGLES
+        finger = np.full((rows, cols), -np.inf)  # the highest point under a finger centred on each cell
+        for t in along:  # squares along the finger's length, across the closing direction
+            finger = np.maximum(finger, _shifted(square, int(round(t * np.cos(a))), int(round(-t * np.sin(a)))))
+        room = np.full((rows, cols), np.inf)
+        for sign in (1, -1):  # +x = +col, +y = +row
+            room = np.minimum(room, height - _shifted(finger, int(round(sign * reach * np.sin(a))),
+                                                      int(round(sign * reach * np.cos(a)))))
+        out[r] = on_object & (room >= MIN_HILL)
+    return out
+
+
+def _shifted(a: np.ndarray, dr: int, dc: int) -> np.ndarray:
+    """b[i, j] = a[i + dr, j + dc], infinity where that is off the grid."""
+    rows, cols = a.shape
+    out = np.full_like(a, np.inf, dtype=float)
+    r0, r1 = max(0, -dr), min(rows, rows - dr)
+    c0, c1 = max(0, -dc), min(cols, cols - dc)
+    if r0 < r1 and c0 < c1:
+        out[r0:r1, c0:c1] = a[r0 + dr:r1 + dr, c0 + dc:c1 + dc]
+    return out
+
+
+def sample_candidates(mask: np.ndarray, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(k, 2) cells (col, row) and (k,) angle indices, k <= n: (cell, angle) pairs of
+    `candidate_mask`, uniformly without replacement."""
+    angles, rows, cols = np.nonzero(mask)
+    pick = rng.choice(angles.size, size=min(int(n), angles.size), replace=False) if angles.size else np.zeros(0, int)
+    return np.stack([cols[pick], rows[pick]], axis=1), angles[pick]
+
+
+def run_grasp_trials(scene: Scene, n: int, width: float, rng: np.random.Generator,
+                     candidates: int = 0) -> list[GraspTrial]:
+    """`n` uniform grasp trials (fewer if fewer cells show an object), then `candidates`
+    trials where `candidate_mask` leaves the fingers room, on the scene's heightmap grid."""
+    p.restoreState(scene.state, physicsClientId=scene.world.client)  # the settled scene, not the last try's
     height, body_map = ground_truth_heightmap(scene.world.client, scene.grid)
-    cells, angle_idx = sample_cells(body_map, scene.object_bodies(), n, rng)
+    bodies = scene.object_bodies()
+    cells, angle_idx = sample_cells(body_map, bodies, n, rng)
+    plan = [(c, r, "uniform") for c, r in zip(cells, angle_idx)]
+    if candidates:
+        on_object = np.isin(body_map, list(bodies))
+        cells, angle_idx = sample_candidates(candidate_mask(height, on_object, width, scene.grid.resolution),
+                                             candidates, rng)
+        plan += [(c, r, "candidate") for c, r in zip(cells, angle_idx)]
     reach = int(np.ceil(REACH / scene.grid.resolution))
     rows, cols = height.shape
     trials = []
-    for (col, row), r in zip(cells, angle_idx):
+    for (col, row), r, sampler in plan:
         x, y = scene.grid.cell_xy(int(row), int(col))
         angle = float(r) * np.pi / N_ANGLES
         near = height[max(0, row - reach):min(rows, row + reach + 1), max(0, col - reach):min(cols, col + reach + 1)]
         clear_z = scene.grid.z[0] + float(near.max()) + CLEARANCE
         good, reason, body = try_grasp(scene, x, y, angle, width, float(height[row, col]), clear_z)
-        trials.append(GraspTrial((int(col), int(row)), angle, float(width), good, reason, body))
+        trials.append(GraspTrial((int(col), int(row)), angle, float(width), good, reason, body, sampler))
     return trials

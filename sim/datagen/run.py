@@ -81,9 +81,10 @@ def generate_scene(job: SceneJob) -> SceneSummary:
             views.append({"sample": sample, "camera": cap.camera})
             suction += [{"sample": sample, "pixel": list(t.pixel), "point": t.point, "normal": t.normal,
                          "good": t.good, "reason": t.reason, "object": names[t.body]} for t in trials]
-        grasps = run_grasp_trials(scene, cfg.grasp_trials, cfg.grasp_width, rng)
+        grasps = run_grasp_trials(scene, cfg.grasp_trials, cfg.grasp_width, rng, cfg.grasp_candidate_trials)
         grasp_records = [{"pixel": list(g.pixel), "angle": g.angle, "width": g.width, "good": g.good,
-                          "reason": g.reason, "object": names.get(g.body) if g.body is not None else None}
+                          "reason": g.reason, "object": names.get(g.body) if g.body is not None else None,
+                          **({"sampler": g.sampler} if g.sampler != "uniform" else {})}
                          for g in grasps]
         grid = scene.grid.as_dict()
         write_json(split_dir / "grasp-label" / f"{sid}.json", {

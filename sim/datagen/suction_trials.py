@@ -115,6 +115,7 @@ def run_suction_trials(scene: Scene, view: int, n: int, stride: int, rng: np.ran
     pixels = sample_pixels(capture, bodies, n, stride, rng)
     if len(pixels) == 0:
         return []
+    p.restoreState(scene.state, physicsClientId=scene.world.client)  # rays on the settled scene, not the last try's
     starts, ends = pixel_rays(capture.spec, pixels)
     hit, points, normals = cast(scene.world.client, starts, ends)
     trials = []

@@ -141,7 +141,7 @@ def test_a_missing_folder_or_split_is_named(hand_made):
 def test_datagen_then_eval_end_to_end(tmp_path, capsys):
     data = tmp_path / "data"
     argv = ["sim", "datagen", "--out", str(data), "--split", "test", "--scenes", "1", "--objects", "3",
-            "--suction-trials", "5", "--grasp-trials", "2"]
+            "--suction-trials", "5", "--grasp-trials", "2", "--grasp-candidate-trials", "2"]
     assert main(argv) == 0
     err = capsys.readouterr().err
     assert "datagen test/000000: 3 objects" in err and "[1/1]" in err and "datagen: 1 scenes in" in err
@@ -152,4 +152,7 @@ def test_datagen_then_eval_end_to_end(tmp_path, capsys):
     assert "--overwrite" in capsys.readouterr().err
     assert main(["eval", "affordances", "--data", str(data), "--quiet"]) == 0
     out = capsys.readouterr().out
-    assert "test: 1 scenes, 2 views;" in out and "2 grasp attempts" in out
+    assert "test: 1 scenes, 2 views;" in out and "4 grasp attempts" in out
+    grasps = json.loads((data / "test" / "grasp-label" / "000000.json").read_text())["grasps"]
+    assert [g.get("sampler", "uniform") for g in grasps] == ["uniform"] * 2 + ["candidate"] * 2
+    assert json.loads((data / "dataset.json").read_text())["splits"]["test"]["config"]["grasp_candidate_trials"] == 2

@@ -11,7 +11,7 @@ import pytest
 
 from sim.datagen import DatagenConfig, SceneJob, generate, scene_seed
 from sim.datagen.config import BIN, heightmap_grid, layout
-from sim.datagen.grasp_trials import jaw_orientation, try_grasp
+from sim.datagen.grasp_trials import N_ANGLES, candidate_mask, jaw_orientation, run_grasp_trials, try_grasp
 from sim.datagen.scene import Capture, Scene, cast
 from sim.datagen.suction_trials import BAD, GOOD, UNLABELLED, SuctionTrial, label_image, try_suction
 from sim.datagen.writer import VIEW_FOLDERS
@@ -224,6 +224,39 @@ def test_grasp_across_a_box_is_good_on_the_empty_floor_bad(box_scene):
     good, reason, body = try_grasp(box_scene, 0.1, 0.05, np.pi / 4, 0.11, top=0.05, clear_z=0.12)
     assert good, reason  # the 7 cm diagonal fits the 11 cm opening
     assert try_grasp(box_scene, 0.0, 0.15, 0.0, 0.11, top=0.0, clear_z=0.12) == (False, "empty", None)
+
+
+def test_grasp_candidates_are_where_the_fingers_have_room():
+    """A 4 cm x 14 cm bar 5 cm tall on the floor (2 mm cells): jaws opened to 11 cm fit
+    across its 4 cm side (angle 0: along x) but not along its 14 cm length (angle 90
+    degrees), nor where a finger would land on a neighbour or off the grid."""
+    height = np.zeros((100, 150), np.float32)
+    height[15:85, 60:80] = 0.05  # the bar: rows (y) 14 cm, cols (x) 4 cm
+    on_object = height > 0
+    mask = candidate_mask(height, on_object, 0.11, 0.002)
+    assert mask.shape == (N_ANGLES, 100, 150)
+    assert mask[0, 50, 70] and mask[0, 20:80, 60:80].all()  # across the bar, along its length
+    assert not mask[N_ANGLES // 2].any()  # along the bar: a finger would stand on it
+    assert not mask[:, ~on_object].any()  # only cells on an object
+    blocked = height.copy()
+    blocked[40:60, 84:120] = 0.04  # a 4 cm tall neighbour 8 mm beside the bar, where its +x fingers land
+    mask = candidate_mask(blocked, blocked > 0, 0.11, 0.002)
+    assert not mask[0, 45:55, 60:80].any()
+    assert mask[0, 18:22, 60:80].all()  # the fingers (6 cm long) clear of the neighbour
+    near_edge = np.zeros((100, 150), np.float32)
+    near_edge[40:60, 5:15] = 0.05  # 2 cm from the grid's edge: the -x finger is off the grid
+    assert not candidate_mask(near_edge, near_edge > 0, 0.11, 0.002)[0].any()
+
+
+def test_candidate_trials_follow_the_uniform_ones_and_say_so(box_scene):
+    """The uniform trials draw from the generator first, so a data set made without
+    candidates has the same attempts as before; the candidates, over the box, hold it."""
+    rng = np.random.default_rng(5)
+    uniform = run_grasp_trials(box_scene, 2, 0.11, np.random.default_rng(5))
+    trials = run_grasp_trials(box_scene, 2, 0.11, rng, candidates=4)
+    assert [t.pixel for t in trials[:2]] == [t.pixel for t in uniform]
+    assert [t.sampler for t in trials] == ["uniform"] * 2 + ["candidate"] * 4
+    assert all(t.good and t.body in box_scene.object_bodies() for t in trials[2:]), trials[2:]
 
 
 def test_jaw_orientation_closes_the_fingers_along_the_angle():
