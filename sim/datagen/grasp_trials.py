@@ -103,7 +103,8 @@ def candidate_mask(height: np.ndarray, on_object: np.ndarray, width: float, reso
     padded = np.pad(height, k // 2, mode="constant", constant_values=np.inf)
     square = np.lib.stride_tricks.sliding_window_view(padded, (k, k)).max(axis=(2, 3))
     reach = (width / 2.0 + thickness / 2.0) / resolution
-    along = np.linspace(-length / 2.0, length / 2.0, 1 + int(round(length / (2.0 * thickness)))) / resolution
+    # squares no farther apart than their side, so the footprint has no gaps
+    along = np.linspace(-length / 2.0, length / 2.0, 1 + int(np.ceil(length / (k * resolution)))) / resolution
     rows, cols = height.shape
     out = np.zeros((N_ANGLES, rows, cols), bool)
     for r in range(N_ANGLES):

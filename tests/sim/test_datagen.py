@@ -243,6 +243,10 @@ def test_grasp_candidates_are_where_the_fingers_have_room():
     mask = candidate_mask(blocked, blocked > 0, 0.11, 0.002)
     assert not mask[0, 45:55, 60:80].any()
     assert mask[0, 18:22, 60:80].all()  # the fingers (6 cm long) clear of the neighbour
+    post = height.copy()
+    post[55:60, 97:103] = 0.04  # a 1 cm post 1-2 cm along the +x finger of a grasp at (row 50, col 70)
+    mask = candidate_mask(post, post > 0, 0.11, 0.002)
+    assert not mask[0, 50, 70] and mask[0, 30, 70]
     near_edge = np.zeros((100, 150), np.float32)
     near_edge[40:60, 5:15] = 0.05  # 2 cm from the grid's edge: the -x finger is off the grid
     assert not candidate_mask(near_edge, near_edge > 0, 0.11, 0.002)[0].any()
