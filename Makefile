@@ -57,7 +57,7 @@ affordance-table: $(STAMP)
 # run. About 45 minutes on 2 idle CPU cores (16 datagen, ~18 suction, 6 grasp, 4 eval).
 AFFORDANCE_NET_DATA ?= runs/affordance-arc
 AFFORDANCE_MODELS ?= runs/affordance-models
-DATAGEN_ARC = $(BIN)/pickfirst sim datagen --out $(AFFORDANCE_NET_DATA) --seed 2525 --workers 2 --object-set arc --camera-noise --grasp-candidate-trials 60 --overwrite --quiet
+DATAGEN_ARC = $(BIN)/pickfirst sim datagen --out $(AFFORDANCE_NET_DATA) --seed 2525 --workers 2 --object-set arc --camera-noise --overwrite --quiet
 affordance-models: $(STAMP) items
 	$(DATAGEN_ARC) --split train --scenes 48
 	$(DATAGEN_ARC) --split test --scenes 16
