@@ -67,15 +67,14 @@ def colour_item_distances(data: str | Path, split: str, samples: np.ndarray, nam
     """(len(samples), len(names)): the colour matcher's distance from each sample (by its
     position in the split, all its views, the tree's segmentation) to each named catalog
     item (inf where an item has no usable product image)."""
-    from perception.recognition import ProductIndex, held_view_distances
-    from perception.recognition_eval import iter_samples, load_catalog
+    from perception.recognition import ProductIndex
+    from perception.recognition_eval import colour_distances, iter_samples, load_catalog
 
     catalog = {c.name: c for c in load_catalog(data)}
     index = ProductIndex([(n, catalog[n].images) for n in names], skip_unusable=True)
     order = np.argsort(samples, kind="stable")
     out = np.full((len(samples), len(names)), np.inf)
     for row, sample in zip(order, iter_samples(data, split, only=samples)):
-        found: dict[str, float] = {}
-        held_view_distances(index, sample.views, sample.tcp, found)
+        found = colour_distances(index, sample)
         out[row] = [found.get(n, np.inf) for n in names]
     return out
