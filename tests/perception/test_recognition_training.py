@@ -201,11 +201,12 @@ def test_a_colour_match_decides_between_items_the_network_cannot_tell_apart(two_
         rec.index(items)
     crops = [np.full((48, 48, 3), 128, np.uint8)]  # a grey crop: the network sees neither colour
     colour = {"red": 0.9, "blue": 0.1}
-    assert fused.answer(crops, colour).name == "blue"
-    gap = fused.answer(crops, colour).distances["red"] - fused.answer(crops, colour).distances["blue"]
-    net_gap = plain.answer(crops).distances["red"] - plain.answer(crops).distances["blue"]
+    answer, net_answer = fused.answer(crops, colour), plain.answer(crops)
+    assert answer.name == "blue"
+    gap = answer.distances["red"] - answer.distances["blue"]
+    net_gap = net_answer.distances["red"] - net_answer.distances["blue"]
     assert gap - net_gap == pytest.approx(0.8 / 0.05, rel=1e-4)  # the colour's log-likelihood, added
-    assert plain.answer(crops, colour).distances == pytest.approx(plain.answer(crops).distances)  # none chosen
+    assert plain.answer(crops, colour).distances == pytest.approx(net_answer.distances)  # none chosen
 
 
 def test_eval_prints_the_two_stage_rows_beside_the_colour_matcher(data, two_stage):
